@@ -1,0 +1,104 @@
+"""The `tennislab` command: one subcommand per pipeline stage.
+
+Each leaf command is a function `run(args: SomeDataclass)` in its stage's package; tyro turns the
+dataclass into flags. Commands are imported only when run, so `tennislab --help` stays instant.
+Stages register themselves by adding a line to COMMANDS below.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import importlib
+import inspect
+import sys
+import typing
+from typing import Callable, Union
+
+import tyro
+
+from tennislab.errors import UserError
+
+# name -> ("module:function", help) for a leaf, or name -> (help, {sub: leaf}) for a group.
+Leaf = tuple[str, str]
+Group = tuple[str, dict[str, Leaf]]
+COMMANDS: dict[str, Union[Leaf, Group]] = {
+    "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
+}
+
+
+def version(args: "VersionArgs") -> None:
+    """Print the versions that matter for reproducing a run."""
+    import mujoco
+    import numpy
+    import torch
+
+    from tennislab import __version__
+
+    print(f"tennislab {__version__}")
+    if args.verbose:
+        print(f"mujoco {mujoco.__version__}\ntorch {torch.__version__}\nnumpy {numpy.__version__}")
+
+
+@dataclasses.dataclass
+class VersionArgs:
+    verbose: bool = False
+    """also print mujoco, torch and numpy versions"""
+
+
+def _resolve(target: str) -> Callable:
+    module_name, func_name = target.split(":")
+    return getattr(importlib.import_module(module_name), func_name)
+
+
+def _usage(prog: str, entries: dict[str, Union[Leaf, Group]], about: str) -> str:
+    lines = [f"usage: {prog} COMMAND [ARGS...]", "", about, "", "commands:"]
+    width = max(len(n) for n in entries)
+    for name, entry in entries.items():
+        help_text = entry[0] if isinstance(entry[1], dict) else entry[1]
+        lines.append(f"  {name.ljust(width)}  {help_text}")
+    lines += ["", f"Run '{prog} COMMAND --help' for a command's options."]
+    return "\n".join(lines)
+
+
+def _run_leaf(prog: str, target: str, help_text: str, argv: list[str]) -> None:
+    func = _resolve(target)
+    params = list(inspect.signature(func).parameters.values())
+    if len(params) != 1:
+        raise TypeError(f"{target} must take exactly one config argument")
+    hints = typing.get_type_hints(func, sys.modules[func.__module__].__dict__)
+    args_type = hints[params[0].name]
+    args = tyro.cli(args_type, args=argv, prog=prog, description=help_text)
+    func(args)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    prog = "tennislab"
+    entries: dict[str, Union[Leaf, Group]] = COMMANDS
+    about = "Physically simulated tennis players learned from broadcast video."
+    try:
+        while True:
+            if not argv or argv[0] in ("-h", "--help"):
+                print(_usage(prog, entries, about))
+                return 0 if argv else 2
+            name, argv = argv[0], argv[1:]
+            if name not in entries:
+                print(f"{prog}: error: unknown command '{name}'\n\n{_usage(prog, entries, about)}", file=sys.stderr)
+                return 2
+            entry = entries[name]
+            prog = f"{prog} {name}"
+            if isinstance(entry[1], dict):
+                about, entries = entry
+                continue
+            _run_leaf(prog, entry[0], entry[1], argv)
+            return 0
+    except UserError as err:
+        print(f"{prog}: error: {err}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"{prog}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

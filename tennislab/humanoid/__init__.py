@@ -1,0 +1,1 @@
+"""The simulated tennis player: skeleton, body-shape model and MuJoCo builder."""
