@@ -1,0 +1,65 @@
+"""The paper's motion-quality metrics (Table 3), as batched functions of joint positions.
+
+Both take positions shaped (..., T, J, 3) in metres, z up, as numpy arrays or torch tensors
+(only slicing, arithmetic and reductions over trailing axes are used), and reduce the frame and
+point axes, leaving the leading batch axes.
+
+- jitter: mean magnitude of the third time-derivative of the joint positions, in 10^3 m/s^3.
+- foot sliding: mean horizontal displacement between adjacent frames of the foot points that
+  touch the ground in both frames, in cm. Our skeleton has no mesh, so the foot points are the
+  soles under the ankle and toe joints: each joint lowered by its rest-pose height above the
+  ground, which puts a flat planted foot at height 0.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from tennislab.humanoid.skeleton import FOOT_JOINTS, BodyShape, rest_positions
+
+CONTACT_HEIGHT_M = 0.03
+"""a sole point lower than this above the ground (z = 0) touches it"""
+
+
+def jitter(positions: Any, fps: float) -> Any:
+    """Mean |d^3 p / dt^3| over frames and joints, in 10^3 m/s^3 (needs T >= 4)."""
+    if positions.shape[-3] < 4:
+        raise ValueError(f"jitter needs at least 4 frames, got {positions.shape[-3]}")
+    p = positions
+    d3 = (p[..., 3:, :, :] - 3 * p[..., 2:-1, :, :] + 3 * p[..., 1:-2, :, :] - p[..., :-3, :, :]) * fps**3
+    magnitude = ((d3**2).sum(-1)) ** 0.5
+    return magnitude.mean(-1).mean(-1) / 1000.0
+
+
+def sole_points(positions: Any, shape: BodyShape = BodyShape()) -> Any:
+    """(..., T, 4, 3) sole points under the ankle and toe joints of 24-joint positions."""
+    rest_height = rest_positions(shape)[list(FOOT_JOINTS), 2]
+    feet = positions[..., list(FOOT_JOINTS), :]
+    drop = np.zeros((len(FOOT_JOINTS), 3))
+    drop[:, 2] = rest_height
+    if not isinstance(feet, np.ndarray):
+        import torch
+
+        drop = torch.as_tensor(drop, dtype=feet.dtype, device=feet.device)
+    return feet - drop
+
+
+def foot_slide_terms(points: Any, contact_height: float = CONTACT_HEIGHT_M) -> tuple[Any, Any]:
+    """Horizontal displacement (..., T-1, P) between adjacent frames, in metres, and its contact mask
+    (the point is below `contact_height` in both frames). Summing both lets datasets pool clips."""
+    step = points[..., 1:, :, :2] - points[..., :-1, :, :2]
+    displacement = ((step**2).sum(-1)) ** 0.5
+    low = points[..., 2] < contact_height
+    contact = low[..., 1:, :] & low[..., :-1, :]
+    return displacement, contact
+
+
+def foot_sliding(positions: Any, shape: BodyShape = BodyShape(), contact_height: float = CONTACT_HEIGHT_M) -> Any:
+    """Mean horizontal slide of grounded sole points per frame, in cm (NaN with no contact)."""
+    displacement, contact = foot_slide_terms(sole_points(positions, shape), contact_height)
+    total = (displacement * contact).sum(-1).sum(-1)
+    count = contact.sum(-1).sum(-1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return 100.0 * total / count
