@@ -1,0 +1,1 @@
+"""Batched torch kinematics: rotation conversions and forward kinematics of the skeleton."""
