@@ -1,0 +1,99 @@
+"""Batched forward kinematics of the 24-joint skeleton, in torch, matching MuJoCo's xpos/xquat.
+
+Conventions are those of tennislab.humanoid.skeleton: `rotations[..., j]` is joint j's local
+rotation relative to its parent (joint 0: the pelvis in the court frame), and
+R_world[j] = R_world[parent] R_local[j], p_world[j] = p_world[parent] + R_world[parent] offsets[j].
+A built humanoid (tennislab.humanoid.builder) has its body frames on these joint frames, so
+`positions` and `world_rotations` equal MuJoCo's `xpos` and `xquat` of the 24 bodies.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from tennislab.humanoid.skeleton import NUM_JOINTS, PARENTS
+from tennislab.kinematics.rotations import (
+    euler_xyz_to_quat,
+    quat_apply,
+    quat_conjugate,
+    quat_multiply,
+    quat_normalize,
+    quat_to_axis_angle,
+    quat_to_euler_xyz,
+)
+
+Tensor = torch.Tensor
+
+
+def forward_kinematics(
+    root_pos: Tensor, rotations: Tensor, offsets: Tensor | np.ndarray
+) -> tuple[Tensor, Tensor]:
+    """World joint positions (...,24,3) and world rotations (...,24,4) of a batch of poses.
+
+    root_pos (...,3): pelvis joint position; rotations (...,24,4): local (w,x,y,z) quaternions,
+    normalised here; offsets (24,3): tennislab.humanoid.skeleton.joint_offsets(shape), or
+    (...,24,3) for per-sample shapes. The loop runs over the 24 joints, never over the batch.
+    """
+    if rotations.shape[-2:] != (NUM_JOINTS, 4) or root_pos.shape[-1] != 3:
+        raise ValueError(f"expected root_pos (...,3) and rotations (...,{NUM_JOINTS},4), got {tuple(root_pos.shape)} and {tuple(rotations.shape)}")
+    offsets = torch.as_tensor(offsets, dtype=root_pos.dtype, device=root_pos.device)
+    rotations = quat_normalize(rotations)
+    world_rot: list[Tensor] = [rotations[..., 0, :]]
+    world_pos: list[Tensor] = [root_pos]
+    for j in range(1, NUM_JOINTS):
+        parent = PARENTS[j]
+        world_pos.append(world_pos[parent] + quat_apply(world_rot[parent], offsets[..., j, :]))
+        world_rot.append(quat_multiply(world_rot[parent], rotations[..., j, :]))
+    return torch.stack(world_pos, dim=-2), torch.stack(world_rot, dim=-2)
+
+
+def joint_angles_to_rotations(root_quat: Tensor, angles: Tensor) -> Tensor:
+    """Local rotations (...,24,4) from the root orientation (...,4) and hinge angles (...,23,3).
+
+    angles[..., j - 1] are joint j's three hinge angles (x, y, z), as in MuJoCo's qpos.
+    """
+    return torch.cat([quat_normalize(root_quat)[..., None, :], euler_xyz_to_quat(angles)], dim=-2)
+
+
+def rotations_to_joint_angles(rotations: Tensor) -> tuple[Tensor, Tensor]:
+    """Inverse of joint_angles_to_rotations: (root quaternion (...,4), hinge angles (...,23,3)).
+
+    Any rotation is reachable by three hinges; the angles are in (-pi, pi] x [-pi/2, pi/2] x (-pi, pi]
+    (joint limits are not applied here).
+    """
+    return quat_normalize(rotations[..., 0, :]), quat_to_euler_xyz(rotations[..., 1:, :])
+
+
+def linear_velocity(positions: Tensor, fps: float) -> Tensor:
+    """Velocities of positions sampled at `fps` along dim -3 (time), e.g. (...,T,24,3).
+
+    Central differences inside, one-sided at both ends (like numpy.gradient); needs T >= 2.
+    """
+    _check_time_axis(positions)
+    inner = (positions[..., 2:, :, :] - positions[..., :-2, :, :]) * (0.5 * fps)
+    first = (positions[..., 1:2, :, :] - positions[..., :1, :, :]) * fps
+    last = (positions[..., -1:, :, :] - positions[..., -2:-1, :, :]) * fps
+    return torch.cat([first, inner, last], dim=-3)
+
+
+def angular_velocity(world_rotations: Tensor, fps: float) -> Tensor:
+    """World-frame angular velocities (...,T,J,3) of world rotations (...,T,J,4) sampled at `fps`.
+
+    Same stencil as linear_velocity, on the rotation between the neighbouring frames.
+    """
+    _check_time_axis(world_rotations)
+    q = world_rotations
+
+    def rate(later: Tensor, earlier: Tensor, scale: float) -> Tensor:
+        return quat_to_axis_angle(quat_multiply(later, quat_conjugate(earlier))) * scale
+
+    inner = rate(q[..., 2:, :, :], q[..., :-2, :, :], 0.5 * fps)
+    first = rate(q[..., 1:2, :, :], q[..., :1, :, :], fps)
+    last = rate(q[..., -1:, :, :], q[..., -2:-1, :, :], fps)
+    return torch.cat([first, inner, last], dim=-3)
+
+
+def _check_time_axis(x: Tensor) -> None:
+    if x.dim() < 3 or x.shape[-3] < 2:
+        raise ValueError(f"expected (...,T,J,C) with T >= 2 frames, got {tuple(x.shape)}")
