@@ -1,0 +1,121 @@
+import mujoco
+import numpy as np
+import pytest
+
+from tennislab.errors import UserError
+from tennislab.sim.core import BatchedSim, SimConfig
+
+from .conftest import RACKET_SITE
+
+
+def _random_ctrl(model, n, rng):
+    lo, hi = model.actuator_ctrlrange.T
+    return rng.uniform(lo, hi, (n, model.nu))
+
+
+def _sim(model, n=6, hz=120, **kw):
+    return BatchedSim(model, SimConfig(num_worlds=n, physics_hz=hz, nthread=2, **kw), racket_sites=[RACKET_SITE])
+
+
+def test_subset_reset_leaves_other_worlds_bit_identical(chain_model):
+    rng = np.random.default_rng(1)
+    controls = [_random_ctrl(chain_model, 6, rng) for _ in range(6)]
+    with _sim(chain_model) as reference, _sim(chain_model) as sim:
+        for ctrl in controls[:3]:
+            reference.step(ctrl)
+            sim.step(ctrl)
+        mask = np.array([False, True, False, False, True, False])
+        qpos = np.tile(chain_model.qpos0, (2, 1))
+        qpos[:, 2] = 1.5
+        sim.reset(mask, qpos, np.zeros(chain_model.nv))
+        after_reset = sim.get_state()
+        np.testing.assert_array_equal(after_reset.qpos[mask], qpos)
+        np.testing.assert_array_equal(after_reset.time[mask], 0.0)
+        for ctrl in controls[3:]:
+            reference.step(ctrl)
+            sim.step(ctrl)
+        ref, got = reference.get_state(), sim.get_state()
+        keep = ~mask
+        for field in ("time", "qpos", "qvel", "act"):
+            np.testing.assert_array_equal(getattr(got, field)[keep], getattr(ref, field)[keep])
+        assert not np.array_equal(got.qpos[mask], ref.qpos[mask])
+        np.testing.assert_allclose(got.time[mask], 3 / 30)
+
+
+@pytest.mark.parametrize("hz", [120, 360])
+def test_batched_step_equals_sequential_mj_step(chain_model, hz):
+    """Each world matches its own mj_step loop (qacc_warmstart cleared per control step, as rollout does)."""
+    rng = np.random.default_rng(2)
+    n, steps = 4, 5
+    controls = [_random_ctrl(chain_model, n, rng) for _ in range(steps)]
+    with _sim(chain_model, n=n, hz=hz) as sim:
+        for ctrl in controls:
+            sim.step(ctrl)
+        got = sim.get_state()
+    model = sim.model
+    substeps = hz // 30
+    for w in range(n):
+        data = mujoco.MjData(model)
+        for ctrl in controls:
+            data.qacc_warmstart[:] = 0
+            data.ctrl[:] = ctrl[w]
+            for _ in range(substeps):
+                mujoco.mj_step(model, data)
+        np.testing.assert_array_equal(got.qpos[w], data.qpos)
+        np.testing.assert_array_equal(got.qvel[w], data.qvel)
+        assert got.time[w] == pytest.approx(data.time)
+    assert not np.allclose(got.qpos[0], got.qpos[1]), "different controls must give different worlds"
+
+
+def test_warmstart_reset_stays_close_to_plain_mj_step(chain_model):
+    """Clearing the warmstart each control step changes the solution only at solver tolerance."""
+    rng = np.random.default_rng(3)
+    ctrl = _random_ctrl(chain_model, 1, rng)
+    with _sim(chain_model, n=1) as sim:
+        for _ in range(10):
+            sim.step(ctrl)
+        got = sim.get_state()
+    data = mujoco.MjData(sim.model)
+    data.ctrl[:] = ctrl[0]
+    for _ in range(40):
+        mujoco.mj_step(sim.model, data)
+    np.testing.assert_allclose(got.qpos[0], data.qpos, atol=1e-6)
+
+
+@pytest.mark.parametrize("poison", ["nan", "huge"])
+def test_unstable_world_is_reset_and_counted_while_others_continue(chain_model, poison):
+    rng = np.random.default_rng(4)
+    controls = [_random_ctrl(chain_model, 5, rng) for _ in range(4)]
+    with _sim(chain_model, n=5) as reference, _sim(chain_model, n=5) as sim:
+        start = sim.get_state()
+        for ctrl in controls[:2]:
+            reference.step(ctrl)
+            sim.step(ctrl)
+        # Corrupt world 2's velocity behind the API's back, as a blow-up would.
+        sim._state[2, sim.layout.qvel.start + 7] = np.nan if poison == "nan" else 1e7
+        info = sim.step(controls[2])
+        reference.step(controls[2])
+        assert info.unstable.tolist() == [False, False, True, False, False]
+        assert sim.unstable_total == 1
+        state = sim.get_state()
+        np.testing.assert_array_equal(state.qpos[2], start.qpos[2])
+        assert state.time[2] == 0.0
+        info = sim.step(controls[3])
+        reference.step(controls[3])
+        assert not info.unstable.any() and sim.unstable_total == 1
+        ref, got = reference.get_state(), sim.get_state()
+        others = [0, 1, 3, 4]
+        np.testing.assert_array_equal(got.qpos[others], ref.qpos[others])
+        assert np.isfinite(got.qpos).all()
+
+
+def test_bad_inputs_are_rejected(chain_model):
+    with pytest.raises(UserError):
+        SimConfig(physics_hz=100, control_hz=30)
+    with _sim(chain_model, n=2) as sim:
+        with pytest.raises(ValueError, match="ctrl"):
+            sim.step(np.zeros((3, chain_model.nu)))
+        with pytest.raises(ValueError, match="non-finite"):
+            sim.reset(np.array([True, False]), np.full(chain_model.nq, np.nan), np.zeros(chain_model.nv))
+        with pytest.raises(ValueError, match="mask"):
+            sim.reset(np.array([1, 0]), chain_model.qpos0, np.zeros(chain_model.nv))
