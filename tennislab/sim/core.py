@@ -36,6 +36,7 @@ import mujoco.rollout
 import numpy as np
 
 from tennislab.errors import UserError
+from tennislab.physics.world import BOUNCE, NET, BallFlight
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
 _CTRL = mujoco.mjtState.mjSTATE_CTRL.value
@@ -117,6 +118,10 @@ class SimBackend(Protocol):
 
     def get_state(self) -> SimState: ...
 
+    def launch_ball(self, mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, spin: np.ndarray) -> None: ...
+
+    def stop_ball(self, mask: np.ndarray) -> None: ...
+
 
 @dataclasses.dataclass(frozen=True)
 class RacketProbe:
@@ -179,17 +184,21 @@ class BatchedSim:
     """CPU backend: every world advanced one control step per `step` call by one threaded rollout."""
 
     def __init__(
-        self, model: mujoco.MjModel, cfg: SimConfig, racket_sites: Sequence[str] = (), ball=None
+        self,
+        model: mujoco.MjModel,
+        cfg: SimConfig,
+        racket_sites: Sequence[str] = (),
+        flight: BallFlight | None = None,
     ) -> None:
-        """`racket_sites`: head sites carrying add_racket_sensors; `ball`: a ball model (see .ball),
-        or None to run without a ball."""
+        """`racket_sites`: head sites carrying add_racket_sensors; `flight`: the ball's dynamics
+        (stepped once per physics step), or None for a simulation without a ball."""
         self.cfg = cfg
         self.num_worlds = cfg.num_worlds
         self.model = copy.copy(model)
         self.model.opt.timestep = cfg.dt
         self.layout = _StateLayout(self.model)
         self.rackets = [RacketProbe.from_model(self.model, s) for s in racket_sites]
-        self.ball = ball
+        self.flight = flight
         n, k = cfg.num_worlds, cfg.substeps
         self._pool = mujoco.rollout.Rollout(nthread=cfg.threads)
         self._models = [self.model] * n
@@ -320,7 +329,8 @@ class BatchedSim:
         self._racket_known[mask] = False
 
     def _fly_balls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        n, r = self.num_worlds, len(self.rackets)
+        """Fly the balls in play through this control step's substeps, one physics step behind."""
+        n, r, k = self.num_worlds, len(self.rackets), self.cfg.substeps
         racket_hit = np.zeros((n, r), dtype=bool)
         bounced = np.zeros(n, dtype=bool)
         hit_net = np.zeros(n, dtype=bool)
@@ -331,7 +341,36 @@ class BatchedSim:
             self._racket_pos[unknown] = first_pos[unknown]
             self._racket_quat[unknown] = first_quat[unknown]
             self._racket_known[:] = True
+        play = np.flatnonzero(self._ball_in_play) if self.flight is not None else np.zeros(0, dtype=int)
+        for j in range(k):
+            pos, quat = self._racket_pose(j) if r else (self._racket_pos, self._racket_quat)
+            if len(play):
+                ball = (self._ball_pos[play], self._ball_vel[play], self._ball_spin[play])
+                new_pos, new_vel, new_spin, events = self.flight.step(*ball, self.cfg.dt)
+                bounced[play[events.happened(BOUNCE, len(play))]] = True
+                hit_net[play[events.happened(NET, len(play))]] = True
+                self._ball_pos[play], self._ball_vel[play], self._ball_spin[play] = new_pos, new_vel, new_spin
+            self._racket_pos, self._racket_quat = pos, quat
         return racket_hit, bounced, hit_net
+
+    def launch_ball(self, mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, spin: np.ndarray) -> None:
+        """Put a ball in play in the worlds of `mask` (one row each, or one row for all)."""
+        if self.flight is None:
+            raise ValueError("this simulation was built without a ball (flight=None)")
+        mask = self._check_mask(mask)
+        count = int(mask.sum())
+        self._ball_pos[mask] = self._rows(pos, count, 3, "ball pos")
+        self._ball_vel[mask] = self._rows(vel, count, 3, "ball vel")
+        self._ball_spin[mask] = self._rows(spin, count, 3, "ball spin")
+        self._ball_in_play[mask] = True
+
+    def stop_ball(self, mask: np.ndarray) -> None:
+        """Take the balls of `mask` out of play (they stop costing anything)."""
+        self._ball_in_play[self._check_mask(mask)] = False
+
+    def full_state(self) -> np.ndarray:
+        """(N, nstate) mjSTATE_FULLPHYSICS rows, as mujoco.rollout takes them (a copy)."""
+        return self._state.copy()
 
     def _racket_pose(self, substep: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, R, 3) head centres and (N, R, 4) orientations at the start of `substep`."""

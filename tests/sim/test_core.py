@@ -83,7 +83,8 @@ def test_warmstart_reset_stays_close_to_plain_mj_step(chain_model):
 
 
 @pytest.mark.parametrize("poison", ["nan", "huge"])
-def test_unstable_world_is_reset_and_counted_while_others_continue(chain_model, poison):
+def test_unstable_world_is_reset_and_counted_while_others_continue(chain_model, poison, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs its instability warning to ./MUJOCO_LOG.TXT
     rng = np.random.default_rng(4)
     controls = [_random_ctrl(chain_model, 5, rng) for _ in range(4)]
     with _sim(chain_model, n=5) as reference, _sim(chain_model, n=5) as sim:
