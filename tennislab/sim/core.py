@@ -238,6 +238,7 @@ class BatchedSim:
         if ctrl.shape != (self.num_worlds, self.model.nu):
             raise ValueError(f"ctrl must have shape {(self.num_worlds, self.model.nu)}, got {ctrl.shape}")
         self._control[:] = ctrl[:, None, :]
+        self._pushes: list[tuple[np.ndarray, int, np.ndarray, np.ndarray]] = []
         self._rollout(slice(None), self._control, _CTRL)
         racket_hit, bounced, hit_net = self._fly_balls()
         unstable = self._unstable_worlds()
@@ -292,6 +293,29 @@ class BatchedSim:
         )
         self._states[worlds] = states
         self._sensors[worlds] = sensors
+
+    def _push_rackets(
+        self, worlds: np.ndarray, substep: int, racket: np.ndarray, impulse: np.ndarray, point: np.ndarray
+    ) -> None:
+        """Apply impulses (M, 3) at world points (M, 3) to racket `racket` (M,) of `worlds` (M,),
+        as an xfrc_applied wrench held through physics step `substep`, then roll those worlds again.
+
+        Their states before `substep` come out bit-identical; everything after feels the push."""
+        k = self.cfg.substeps
+        coms = np.stack([self._sensors[worlds, substep, p.com_adr : p.com_adr + 3] for p in self.rackets], axis=1)
+        com = coms[np.arange(len(worlds)), racket]
+        force = impulse / self.cfg.dt
+        wrench = np.concatenate([force, np.cross(point - com, force)], axis=1)
+        body = np.array([p.body_id for p in self.rackets])[racket]
+        self._pushes.append((worlds, substep, body, wrench))
+        again = np.unique(worlds)
+        xfrc = np.zeros((len(again), k, self.model.nbody, 6))
+        for pushed, step_index, bodies, wrenches in self._pushes:
+            keep = np.isin(pushed, again)
+            rows = np.searchsorted(again, pushed[keep])
+            np.add.at(xfrc, (rows, step_index, bodies[keep]), wrenches[keep])
+        control = np.concatenate([self._control[again], xfrc.reshape(len(again), k, -1)], axis=2)
+        self._rollout(again, control, _CTRL_XFRC)
 
     def _unstable_worlds(self) -> np.ndarray:
         lay, cfg = self.layout, self.cfg

@@ -120,3 +120,38 @@ def test_bad_inputs_are_rejected(chain_model):
             sim.reset(np.array([True, False]), np.full(chain_model.nq, np.nan), np.zeros(chain_model.nv))
         with pytest.raises(ValueError, match="mask"):
             sim.reset(np.array([1, 0]), chain_model.qpos0, np.zeros(chain_model.nv))
+
+
+def test_racket_push_rerolls_only_after_the_contact_step(chain_model):
+    """An impulse at substep j changes world 1 from step j on; earlier substeps and world 0 are untouched,
+    and the result equals an mj_step loop holding the wrench through step j."""
+    rng = np.random.default_rng(5)
+    ctrl = _random_ctrl(chain_model, 2, rng)
+    j, impulse = 2, np.array([[0.0, 1.5, 0.5]])
+    with _sim(chain_model, n=2) as sim:
+        sim.step(ctrl)
+        start = sim.full_state()
+        sim._control[:] = ctrl[:, None, :]
+        sim._pushes = []
+        sim._rollout(slice(None), sim._control, mujoco.mjtState.mjSTATE_CTRL.value)
+        before_states, before_sensors = sim._states.copy(), sim._sensors.copy()
+        point = sim._sensors[[1], j, sim.rackets[0].pos_adr : sim.rackets[0].pos_adr + 3]
+        sim._push_rackets(np.array([1]), j, np.array([0]), impulse, point)
+        np.testing.assert_array_equal(sim._states[0], before_states[0])
+        np.testing.assert_array_equal(sim._states[1, :j], before_states[1, :j])
+        np.testing.assert_array_equal(sim._sensors[1, : j + 1], before_sensors[1, : j + 1])
+        assert not np.allclose(sim._states[1, j], before_states[1, j])
+        model, probe = sim.model, sim.rackets[0]
+        data = mujoco.MjData(model)
+        mujoco.mj_setState(model, data, start[1], mujoco.mjtState.mjSTATE_FULLPHYSICS.value)
+        data.ctrl[:] = ctrl[1]
+        for step_index in range(sim.cfg.substeps):
+            data.xfrc_applied[:] = 0
+            if step_index == j:
+                mujoco.mj_forward(model, data)
+                force = impulse[0] / sim.cfg.dt
+                data.xfrc_applied[probe.body_id] = np.r_[force, np.cross(point[0] - data.xipos[probe.body_id], force)]
+            mujoco.mj_step(model, data)
+        lay = sim.layout
+        np.testing.assert_allclose(sim._states[1, -1, lay.qpos], data.qpos, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(sim._states[1, -1, lay.qvel], data.qvel, rtol=0, atol=1e-9)
