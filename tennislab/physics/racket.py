@@ -1,0 +1,221 @@
+"""Racket-ball impact swept over one physics step, so that no hit is ever stepped over.
+
+At 120 Hz a 50 m/s ball moves 0.4 m per step, ten times the head's thickness, so the contact is
+found in continuous time. Over the step the ball follows the cubic through its start and end
+states (ball.HermitePath), and the head moves from pose 0 to pose 1: its centre along the line,
+its orientation rotating at a constant rate (the shortest rotation q1 q0^-1). The head is a solid
+disc (a flat cylinder) whose local z axis is the string-face normal, as in
+tennislab.humanoid.racket. The first time the ball's sphere touches the disc is found by
+conservative advancement: every advance is the current gap divided by a bound on how fast the
+gap can shrink, so it can never jump past a contact, whichever face or rim is met and however
+fast the head moves and turns. At that time the ball gets the impulse of surface.sphere_impact
+(restitution 0.9, friction 0.8, against the head's velocity at the contact point), which also
+spins it, and flies the rest of the step.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import torch
+
+from tennislab.kinematics.rotations import (
+    axis_angle_to_quat, quat_apply, quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle,
+)
+from tennislab.physics.ball import MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_step, substeps_for
+from tennislab.physics.surface import sphere_impact
+
+
+@dataclasses.dataclass(frozen=True)
+class RacketHead:
+    """The head as the paper models it: a rigid flat cylinder with string-like contact."""
+
+    radius_m: float = 0.15
+    thickness_m: float = 0.0425
+    restitution: float = 0.9
+    friction: float = 0.8
+    effective_mass_kg: float = math.inf
+    """mass the ball meets at the contact (inf: the racket's motion over the step is prescribed)"""
+    contact_tolerance_m: float = 1e-5
+    """a gap below this counts as touching"""
+    max_iterations: int = 400
+
+
+@dataclasses.dataclass
+class RacketHit:
+    """Outcome of the swept test for N balls; rows without a hit carry the unchanged end state."""
+
+    hit: np.ndarray            # (N,) bool
+    time_fraction: np.ndarray  # (N,) fraction of the step at contact, NaN without a hit
+    pos: np.ndarray            # (N, 3) ball state at the end of the step
+    vel: np.ndarray
+    spin: np.ndarray
+    contact_point: np.ndarray  # (N, 3) world point of contact on the head (NaN without a hit)
+    impulse: np.ndarray        # (N, 3) impulse on the ball, N s; the racket gets -impulse at contact_point
+
+    @property
+    def reaction(self) -> np.ndarray:
+        return -self.impulse
+
+
+def disc_distance(local: np.ndarray, head: RacketHead) -> np.ndarray:
+    """Signed distance (N,) from points in the head frame to the solid head cylinder."""
+    radial = np.sqrt(local[:, 0] ** 2 + local[:, 1] ** 2) - head.radius_m
+    axial = np.abs(local[:, 2]) - 0.5 * head.thickness_m
+    outside = np.sqrt(np.maximum(radial, 0.0) ** 2 + np.maximum(axial, 0.0) ** 2)
+    return outside + np.minimum(np.maximum(radial, axial), 0.0)
+
+
+def disc_closest_point(local: np.ndarray, toward: np.ndarray, head: RacketHead) -> tuple[np.ndarray, np.ndarray]:
+    """Closest surface point of the head and the outward normal there, both in the head frame.
+
+    A point inside the cylinder (only possible within the contact tolerance or when the step
+    starts overlapping) is pushed out through the face on the side of `toward` (local, (N, 3)).
+    """
+    rho = np.sqrt(local[:, 0] ** 2 + local[:, 1] ** 2)
+    scale = np.minimum(1.0, head.radius_m / np.maximum(rho, 1e-12))
+    half = 0.5 * head.thickness_m
+    closest = np.stack([local[:, 0] * scale, local[:, 1] * scale, np.clip(local[:, 2], -half, half)], axis=1)
+    offset = local - closest
+    length = np.linalg.norm(offset, axis=1)
+    outside = length > 1e-9
+    side = np.where(local[:, 2] != 0.0, np.sign(local[:, 2]), np.where(toward[:, 2] >= 0.0, 1.0, -1.0))
+    normal = np.zeros_like(local)
+    normal[outside] = offset[outside] / length[outside, None]
+    normal[~outside, 2] = side[~outside]
+    closest[~outside, 2] = side[~outside] * half
+    return closest, normal
+
+
+class _HeadMotion:
+    """The head's pose at fractions s of the step: linear centre, constant-rate rotation."""
+
+    def __init__(self, c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray):
+        self.c0 = c0
+        self.dc = c1 - c0
+        self.q0 = quat_normalize(torch.from_numpy(np.asarray(q0, dtype=np.float64)))
+        q_rel = quat_multiply(quat_normalize(torch.from_numpy(np.asarray(q1, dtype=np.float64))), quat_conjugate(self.q0))
+        self.rotvec = quat_to_axis_angle(q_rel).numpy()  # world frame, over the whole step
+
+    def subset(self, idx: np.ndarray) -> "_HeadMotion":
+        sub = object.__new__(_HeadMotion)
+        sub.c0, sub.dc, sub.q0, sub.rotvec = self.c0[idx], self.dc[idx], self.q0[idx], self.rotvec[idx]
+        return sub
+
+    def centre(self, s: np.ndarray) -> np.ndarray:
+        return self.c0 + s[:, None] * self.dc
+
+    def quat(self, s: np.ndarray) -> torch.Tensor:
+        turn = axis_angle_to_quat(torch.from_numpy(s[:, None] * self.rotvec))
+        return quat_multiply(turn, self.q0)
+
+    def to_local(self, s: np.ndarray, world_vec: np.ndarray) -> np.ndarray:
+        return quat_apply(quat_conjugate(self.quat(s)), torch.from_numpy(world_vec)).numpy()
+
+    def to_world(self, s: np.ndarray, local_vec: np.ndarray) -> np.ndarray:
+        return quat_apply(self.quat(s), torch.from_numpy(local_vec)).numpy()
+
+
+def swept_racket_hit(
+    ball_pos0: np.ndarray,
+    ball_vel0: np.ndarray,
+    ball_pos1: np.ndarray,
+    ball_vel1: np.ndarray,
+    ball_spin: np.ndarray,
+    head_pos0: np.ndarray,
+    head_quat0: np.ndarray,
+    head_pos1: np.ndarray,
+    head_quat1: np.ndarray,
+    dt: float,
+    head: RacketHead = RacketHead(),
+    params: BallParams = BallParams(),
+) -> RacketHit:
+    """Test N balls against N racket heads over one step of dt seconds and apply the hits.
+
+    The ball's states at the step's start and end come from its flight (BallFlight.step); head
+    poses are centres (N, 3) and wxyz quaternions (N, 4) at the same two times.
+    """
+    arrays = [np.asarray(a, dtype=np.float64) for a in (ball_pos0, ball_vel0, ball_pos1, ball_vel1, ball_spin, head_pos0, head_pos1)]
+    p0, v0, p1, v1, spin, c0, c1 = arrays
+    n = len(p0)
+    path = HermitePath.between(p0, v0, p1, v1, dt)
+    motion = _HeadMotion(c0, head_quat0, c1, head_quat1)
+    s_hit = _first_touch(path, motion, head, params.radius_m)
+
+    result = RacketHit(
+        hit=np.zeros(n, bool), time_fraction=np.full(n, np.nan), pos=p1.copy(), vel=v1.copy(), spin=spin.copy(),
+        contact_point=np.full((n, 3), np.nan), impulse=np.zeros((n, 3)),
+    )
+    touched = np.nonzero(~np.isnan(s_hit))[0]
+    if not len(touched):
+        return result
+    s = s_hit[touched]
+    sub_path, sub_motion = path.subset(touched), motion.subset(touched)
+    pos_c, vel_c, spin_c = sub_path.at(s), sub_path.velocity(s), spin[touched]
+    centre = sub_motion.centre(s)
+    local = sub_motion.to_local(s, pos_c - centre)
+    rel_vel_local = sub_motion.to_local(s, vel_c - sub_motion.dc / dt)
+    closest, normal_local = disc_closest_point(local, -rel_vel_local, head)
+    contact = centre + sub_motion.to_world(s, closest)
+    normal = sub_motion.to_world(s, normal_local)
+    head_vel = sub_motion.dc / dt + np.cross(sub_motion.rotvec / dt, contact - centre)
+    new_vel, new_spin, impulse = sphere_impact(
+        vel_c, spin_c, normal, head_vel, head.restitution, head.friction, 0.0, params, head.effective_mass_kg
+    )
+    approaching = np.einsum("ij,ij->i", impulse, impulse) > 0.0
+    rows, s = touched[approaching], s[approaching]
+    pos_e, vel_e = _fly(pos_c[approaching], new_vel[approaching], new_spin[approaching], (1.0 - s) * dt, dt, params)
+    result.hit[rows] = True
+    result.time_fraction[rows] = s
+    result.pos[rows], result.vel[rows], result.spin[rows] = pos_e, vel_e, new_spin[approaching]
+    result.contact_point[rows] = contact[approaching]
+    result.impulse[rows] = impulse[approaching]
+    return result
+
+
+def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_radius: float) -> np.ndarray:
+    """Fraction (N,) of the step at which each ball first touches its head, NaN if it does not.
+
+    Conservative advancement: with L a bound on |d gap / ds| over the rest of the step, no
+    contact can occur within gap / L of the current fraction.
+    """
+    n = len(path.h)
+    found = np.full(n, np.nan)
+    path_speed = path.speed_bound()
+    head_speed = np.linalg.norm(motion.dc, axis=1)
+    turn = np.linalg.norm(motion.rotvec, axis=1)
+    # Broad phase: the centres cannot close by more than path_speed + head_speed over the step.
+    bounding = math.hypot(head.radius_m, 0.5 * head.thickness_m) + ball_radius
+    start_distance = np.linalg.norm(path.coef[:, 0] - motion.c0, axis=1)
+    active = np.nonzero(start_distance - path_speed - head_speed <= bounding + head.contact_tolerance_m)[0]
+    if not len(active):
+        return found
+    s = np.zeros(len(active))
+    sub_path, sub_motion = path.subset(active), motion.subset(active)
+    for _ in range(head.max_iterations):
+        centre = sub_motion.centre(s)
+        offset = sub_path.at(s) - centre
+        gap = disc_distance(sub_motion.to_local(s, offset), head) - ball_radius
+        touching = gap <= head.contact_tolerance_m
+        found[active[touching]] = s[touching]
+        linear = path_speed[active] + head_speed[active]
+        bound = linear + turn[active] * (np.linalg.norm(offset, axis=1) + linear * (1.0 - s))
+        s_next = s + gap / np.maximum(bound, 1e-12)
+        keep = ~touching & (s_next <= 1.0)
+        if not keep.any():
+            break
+        if not keep.all():
+            active, sub_path, sub_motion = active[keep], sub_path.subset(keep), sub_motion.subset(keep)
+        s = s_next[keep]
+    return found
+
+
+def _fly(pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, remaining: np.ndarray, dt: float, params: BallParams):
+    """Fly balls for their own remaining times (N,) with RK4 substeps at >= 1 kHz."""
+    n_sub = substeps_for(dt, MIN_SUBSTEP_HZ)
+    h = remaining / n_sub
+    for _ in range(n_sub):
+        pos, vel = rk4_step(pos, vel, spin, h, params)
+    return pos, vel
