@@ -17,6 +17,9 @@ import numpy as np
 from tennislab.humanoid.skeleton import JOINT_INDEX, BodyShape, ankle_height, body_scale, joint_offsets
 
 Kind = Literal["capsule", "box", "sphere"]
+# Body geoms touch the ground and any geom with conaffinity 1, never each other (self-collision off).
+BODY_CONTYPE = 1
+BODY_CONAFFINITY = 0
 
 # Reference thicknesses (metres, 1.75 m body, girth 1).
 _LIMB_RADIUS = {
