@@ -102,6 +102,18 @@ class MotionClip:
             if c.stroke is not None and c.stroke not in STROKES:
                 raise ValueError(f"unknown stroke {c.stroke!r}; expected one of {STROKES}")
 
+    def joint_positions(self) -> np.ndarray:
+        """(T, 24, 3) world joint positions of the clip's body shape, by batched forward kinematics."""
+        import torch
+
+        from tennislab.humanoid.skeleton import joint_offsets
+        from tennislab.kinematics.fk import forward_kinematics
+
+        pos, _ = forward_kinematics(
+            torch.as_tensor(self.root_pos), torch.as_tensor(self.rotations), joint_offsets(self.shape)
+        )
+        return pos.numpy()
+
     def slice(self, start: int, stop: int) -> "MotionClip":
         """Frames [start, stop) as a new clip, contacts re-indexed."""
         sl = np.s_[start:stop]

@@ -1,0 +1,186 @@
+"""Retarget motion from another skeleton (BVH, DeepMimic) onto ours, and stand it on the ground.
+
+The source motion must already be in our axes (z up, facing +y, x to the right). Each of our
+joints that has a counterpart takes the counterpart's *world* orientation, corrected by a fixed
+rest-pose alignment: the rotation that turns our rest bone (toward the joint's main child) onto
+the source's rest bone, so an I-pose source drives our T-pose arms correctly. Joints without a
+counterpart keep an identity local rotation, except spine chains, which share the source's single
+rotation evenly. The root trajectory is scaled by the ratio of leg lengths, and the clip is shifted
+vertically so the soles touch the ground.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Mapping, Sequence
+
+import numpy as np
+import torch
+from scipy.ndimage import maximum_filter1d, uniform_filter1d
+
+from tennislab.humanoid.skeleton import FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, joint_offsets
+from tennislab.kinematics.rotations import (
+    axis_angle_to_quat,
+    quat_apply,
+    quat_conjugate,
+    quat_multiply,
+    quat_normalize,
+    quat_standardize,
+    quat_to_axis_angle,
+)
+from tennislab.motion.clip import MotionClip
+from tennislab.motion.metrics import sole_points
+
+# Our joint -> the child whose offset defines its bone direction.
+BONE_CHILD = {
+    "L_Hip": "L_Knee", "R_Hip": "R_Knee", "L_Knee": "L_Ankle", "R_Knee": "R_Ankle",
+    "L_Ankle": "L_Toe", "R_Ankle": "R_Toe", "Torso": "Spine", "Spine": "Chest", "Chest": "Neck",
+    "Neck": "Head", "L_Thorax": "L_Shoulder", "R_Thorax": "R_Shoulder",
+    "L_Shoulder": "L_Elbow", "R_Shoulder": "R_Elbow", "L_Elbow": "L_Wrist", "R_Elbow": "R_Wrist",
+    "L_Wrist": "L_Hand", "R_Wrist": "R_Hand",
+}
+BODY_RADIUS_M = 0.05
+"""how far the body surface lies outside a non-foot joint, for keeping rolls and crawls above ground"""
+GROUND_BAND_M = 0.02
+"""the ground goes under the densest band of this height among the per-frame lowest points"""
+LIFT_SMOOTHING_S = 0.1
+"""frames that still sink into the ground are lifted, eased in and out over this time"""
+
+
+@dataclasses.dataclass(frozen=True)
+class SourceSkeleton:
+    """A foreign joint tree, in our axes: names, parent indices (-1 for the root), rest offsets."""
+
+    names: tuple[str, ...]
+    parents: tuple[int, ...]
+    offsets: np.ndarray
+    """(J, 3) each joint's rest position in its parent's frame (any unit)"""
+
+    def index(self, name: str) -> int:
+        return self.names.index(name)
+
+
+def tree_forward_kinematics(root_pos: torch.Tensor, rotations: torch.Tensor, offsets: torch.Tensor, parents: Sequence[int]) -> tuple[torch.Tensor, torch.Tensor]:
+    """World positions and rotations (..., J, 3/4) of any joint tree (parents before children)."""
+    world_rot = [rotations[..., 0, :]]
+    world_pos = [root_pos]
+    for j in range(1, len(parents)):
+        p = parents[j]
+        world_pos.append(world_pos[p] + quat_apply(world_rot[p], offsets[j].expand_as(root_pos)))
+        world_rot.append(quat_multiply(world_rot[p], rotations[..., j, :]))
+    return torch.stack(world_pos, -2), torch.stack(world_rot, -2)
+
+
+def _rest_world_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:
+    pos = np.zeros_like(offsets)
+    for j in range(1, len(parents)):
+        pos[j] = pos[parents[j]] + offsets[j]
+    return pos
+
+
+def _align(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
+    """The smallest rotation (quaternion) turning direction `src` onto direction `dst`."""
+    a, b = src / np.linalg.norm(src), dst / np.linalg.norm(dst)
+    axis = np.cross(a, b)
+    angle = np.arctan2(np.linalg.norm(axis), np.dot(a, b))
+    if np.linalg.norm(axis) < 1e-9:
+        if np.dot(a, b) > 0:
+            return np.array([1.0, 0.0, 0.0, 0.0])
+        axis = np.cross(a, [1.0, 0.0, 0.0] if abs(a[0]) < 0.9 else [0.0, 1.0, 0.0])
+    axis = axis / np.linalg.norm(axis) * angle
+    return axis_angle_to_quat(torch.as_tensor(axis)).numpy()
+
+
+def _leg_length(rest: np.ndarray, hip: int, ankle: int) -> float:
+    return float(np.linalg.norm(rest[ankle] - rest[hip]))
+
+
+def retarget(
+    skeleton: SourceSkeleton,
+    root_pos: np.ndarray,
+    rotations: np.ndarray,
+    joint_map: Mapping[str, str],
+    fps: float,
+    shape: BodyShape = BodyShape(),
+    spine_chains: Sequence[Sequence[str]] = (),
+    **clip_fields,
+) -> MotionClip:
+    """A grounded clip of our skeleton playing the source motion.
+
+    root_pos (T, 3) and rotations (T, J, 4) are the source root position and local rotations, in
+    our axes. `joint_map` maps our joint names to source joint names and must include Pelvis and
+    both hips and ankles. Each chain in `spine_chains` (ours, parent first) ends at a mapped joint
+    whose local rotation is spread evenly over the chain. Extra keyword arguments go to MotionClip.
+    """
+    for required in ("Pelvis", "L_Hip", "R_Hip", "L_Ankle", "R_Ankle"):
+        if required not in joint_map:
+            raise ValueError(f"joint_map needs a source joint for {required}")
+    src_rest = _rest_world_positions(np.asarray(skeleton.offsets, dtype=np.float64), skeleton.parents)
+    our_offsets = joint_offsets(shape)
+    our_rest = _rest_world_positions(our_offsets, PARENTS)
+    q_src = quat_normalize(torch.as_tensor(rotations, dtype=torch.float64))
+    t = q_src.shape[0]
+    offsets_src = torch.as_tensor(skeleton.offsets, dtype=torch.float64)
+    _, world_src = tree_forward_kinematics(torch.zeros(t, 3, dtype=torch.float64), q_src, offsets_src, skeleton.parents)
+
+    # World rotation per mapped joint, aligned for rest-pose differences; unmapped joints follow their parent.
+    world = [None] * NUM_JOINTS
+    for j, name in enumerate(JOINT_NAMES):
+        if name not in joint_map:
+            world[j] = world[PARENTS[j]]
+            continue
+        s = skeleton.index(joint_map[name])
+        child = BONE_CHILD.get(name)
+        align = np.array([1.0, 0.0, 0.0, 0.0])
+        if child is not None and child in joint_map:
+            ours = our_rest[JOINT_INDEX[child]] - our_rest[j]
+            theirs = src_rest[skeleton.index(joint_map[child])] - src_rest[s]
+            align = _align(ours, theirs)
+        world[j] = quat_multiply(world_src[:, s], torch.as_tensor(align).expand(t, 4))
+    world_t = torch.stack(world, dim=1)
+    parents = torch.as_tensor([0] + list(PARENTS[1:]))
+    local = quat_multiply(quat_conjugate(world_t[:, parents]), world_t)
+    local[:, 0] = world_t[:, 0]
+    for chain in spine_chains:
+        ids = [JOINT_INDEX[n] for n in chain]
+        share = quat_to_axis_angle(local[:, ids[-1]]) / len(ids)
+        for j in ids:
+            local[:, j] = axis_angle_to_quat(share)
+    local = quat_standardize(local)
+
+    scale = _leg_length(our_rest, JOINT_INDEX["L_Hip"], JOINT_INDEX["L_Ankle"]) / _leg_length(
+        src_rest, skeleton.index(joint_map["L_Hip"]), skeleton.index(joint_map["L_Ankle"])
+    )
+    clip = MotionClip(fps=fps, root_pos=np.asarray(root_pos, dtype=np.float64) * scale, rotations=local.numpy(), shape=shape, **clip_fields)
+    return ground(clip)
+
+
+def lowest_body_height(clip: MotionClip) -> np.ndarray:
+    """(T,) height of the lowest body point per frame: the soles, or a joint less the body radius."""
+    pos = clip.joint_positions()
+    soles = sole_points(pos, clip.shape)[..., 2].min(-1)
+    body = np.delete(pos[..., 2], FOOT_JOINTS, axis=-1).min(-1) - BODY_RADIUS_M
+    return np.minimum(soles, body)
+
+
+def ground_level(lowest: np.ndarray, band: float = GROUND_BAND_M) -> float:
+    """The height the ground should have under per-frame lowest points (T,): the bottom of the band
+    holding the most frames. Stance phases cluster there; a heel strike dipping below it or flight
+    phases above it do not move it (unlike the minimum or a percentile)."""
+    v = np.sort(lowest)
+    counts = np.searchsorted(v, v + band, side="right") - np.arange(len(v))
+    return float(v[np.argmax(counts)])
+
+
+def ground(clip: MotionClip) -> MotionClip:
+    """Shift the clip vertically onto the ground (see ground_level), then lift the frames that
+    still sink into it, smoothly (a max filter then a box filter of the same width never lifts less
+    than needed)."""
+    lowest = lowest_body_height(clip)
+    shift = -ground_level(lowest)
+    sink = np.maximum(0.0, -(lowest + shift))
+    width = 2 * max(1, round(LIFT_SMOOTHING_S * clip.fps)) + 1
+    lift = uniform_filter1d(maximum_filter1d(sink, width, mode="nearest"), width, mode="nearest")
+    root = clip.root_pos.copy()
+    root[:, 2] += shift + lift
+    return dataclasses.replace(clip, root_pos=root)
