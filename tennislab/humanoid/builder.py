@@ -41,6 +41,14 @@ _GAINS = {
     "Neck": (100.0, 10.0), "Head": (100.0, 10.0), "Thorax": (400.0, 40.0), "Shoulder": (400.0, 40.0),
     "Elbow": (300.0, 30.0), "Wrist": (100.0, 10.0), "Hand": (100.0, 10.0),
 }
+# name -> sensor on the racket_head site; each gives 3 values in the world frame.
+RACKET_SENSORS = {
+    "pos": mujoco.mjtSensor.mjSENS_FRAMEPOS,
+    "normal": mujoco.mjtSensor.mjSENS_FRAMEZAXIS,
+    "axis": mujoco.mjtSensor.mjSENS_FRAMEXAXIS,
+    "linvel": mujoco.mjtSensor.mjSENS_FRAMELINVEL,
+    "angvel": mujoco.mjtSensor.mjSENS_FRAMEANGVEL,
+}
 Limits3 = tuple[tuple[float, float], tuple[float, float], tuple[float, float]]
 _FULL_TURN = (-180.0, 180.0)
 
@@ -62,6 +70,8 @@ class HumanoidConfig:
     """dominant wrist hinge ranges of a right-hander about SMPL's x (left), y (up), z (forward)"""
     elbow_limits_smpl_deg: Limits3 = ((-180.0, 90.0), _FULL_TURN, _FULL_TURN)
     """dominant elbow ranges, same frame; a full turn means unlimited"""
+    racket_sensors: bool = True
+    """head centre, normal, shaft axis, linear and angular velocity as sensors (RACKET_SENSORS)"""
     armature: float = 0.02
     gain_scale: float = 1.0
     """multiplies every kp and kd of facts.md"""
@@ -151,6 +161,13 @@ def _add_racket(wrist: mujoco.MjsBody, cfg: HumanoidConfig, prefix: str) -> None
         body.add_site(name=prefix + "racket_second_grip", pos=frame.rotation.T @ (frame.second_grip - frame.grip))
 
 
+def _add_racket_sensors(spec: mujoco.MjSpec, prefix: str) -> None:
+    """Head centre, face normal, shaft axis and world velocities in sensordata, so they come out of
+    every physics step (mujoco.rollout returns sensordata per step)."""
+    for key, sensor in RACKET_SENSORS.items():
+        spec.add_sensor(name=f"{prefix}racket_head_{key}", type=sensor, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=prefix + "racket_head")
+
+
 def set_physics_options(spec: mujoco.MjSpec, timestep: float = 1.0 / 120.0) -> None:
     """The options the humanoid was tuned for; a world spec that attaches players needs them too
     (attach keeps the parent's options)."""
@@ -195,6 +212,8 @@ def build_spec(cfg: HumanoidConfig = HumanoidConfig(), prefix: str = "") -> mujo
     for k, prim in enumerate(prims):
         _add_primitive_geom(bodies[prim.joint], f"{prefix}{JOINT_NAMES[prim.joint]}_geom{k}", prim, density)
     _add_racket(bodies[dominant_wrist(cfg.handedness)], cfg, prefix)
+    if cfg.racket_sensors:
+        _add_racket_sensors(spec, prefix)
 
     for j, name in enumerate(JOINT_NAMES[1:], start=1):
         for a, axis in enumerate(HINGE_AXES):
@@ -248,6 +267,9 @@ class HumanoidLayout:
     racket_head_geom_id: int
     racket_second_grip_site_id: int
     """-1 for a one-handed backhand"""
+    racket_sensor_adr: dict[str, int]
+    """RACKET_SENSORS key -> first of its 3 sensordata entries; empty without racket sensors.
+    MuJoCo evaluates sensors at the start of mj_step, i.e. for the state before that step."""
 
     @classmethod
     def from_model(cls, model: mujoco.MjModel, prefix: str = "") -> "HumanoidLayout":
@@ -278,6 +300,11 @@ class HumanoidLayout:
             racket_head_site_id=find(mujoco.mjtObj.mjOBJ_SITE, "racket_head"),
             racket_head_geom_id=find(mujoco.mjtObj.mjOBJ_GEOM, "racket_head"),
             racket_second_grip_site_id=find(mujoco.mjtObj.mjOBJ_SITE, "racket_second_grip", required=False),
+            racket_sensor_adr={
+                key: int(model.sensor_adr[i])
+                for key in RACKET_SENSORS
+                if (i := find(mujoco.mjtObj.mjOBJ_SENSOR, f"racket_head_{key}", required=False)) >= 0
+            },
         )
 
     def set_pose(self, qpos: np.ndarray, root_pos: np.ndarray, root_quat: np.ndarray, angles: np.ndarray) -> None:

@@ -18,7 +18,7 @@ A left hand is the exact mirror image (x -> -x) of the right.
 from __future__ import annotations
 
 import dataclasses
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -26,6 +26,9 @@ from tennislab.errors import UserError
 from tennislab.humanoid.segments import palm_half_thickness
 from tennislab.humanoid.skeleton import JOINT_INDEX, BodyShape, joint_offsets
 from tennislab.motion.clip import Handedness
+
+if TYPE_CHECKING:  # torch is imported on use: building a model does not need it
+    import torch
 
 Grip = Literal["eastern", "semi_western"]
 GRIPS: tuple[str, ...] = ("eastern", "semi_western")
@@ -140,3 +143,26 @@ def racket_head_in_wrist(
     Wrist body's frame. World values: p_wrist + R_wrist @ centre, R_wrist @ normal, R_wrist @ axis."""
     frame = racket_frame_in_wrist(racket, handedness, grip, shape)
     return frame.head_centre, frame.normal, frame.shaft
+
+
+def racket_head_world(
+    positions: "torch.Tensor",
+    world_rotations: "torch.Tensor",
+    racket: RacketConfig,
+    handedness: Handedness,
+    grip: Grip,
+    shape: BodyShape = BodyShape(),
+) -> tuple["torch.Tensor", "torch.Tensor", "torch.Tensor"]:
+    """Head centre, face normal and shaft axis (...,3) in the world, from batched forward
+    kinematics output (positions (...,24,3), world_rotations (...,24,4))."""
+    import torch
+
+    from tennislab.kinematics.rotations import quat_apply
+
+    wrist = dominant_wrist(handedness)
+    p, q = positions[..., wrist, :], world_rotations[..., wrist, :]
+    centre, normal, axis = (
+        torch.as_tensor(v, dtype=positions.dtype, device=positions.device)
+        for v in racket_head_in_wrist(racket, handedness, grip, shape)
+    )
+    return p + quat_apply(q, centre), quat_apply(q, normal), quat_apply(q, axis)

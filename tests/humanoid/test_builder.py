@@ -8,6 +8,7 @@ import torch
 from tennislab.errors import UserError
 from tennislab.humanoid.builder import (
     NUM_HINGES,
+    RACKET_SENSORS,
     HumanoidConfig,
     HumanoidLayout,
     add_ground,
@@ -16,7 +17,7 @@ from tennislab.humanoid.builder import (
     pd_gains,
     set_physics_options,
 )
-from tennislab.humanoid.racket import MIRROR_X, RacketConfig, dominant_wrist, racket_head_in_wrist
+from tennislab.humanoid.racket import MIRROR_X, RacketConfig, dominant_wrist, racket_head_world
 from tennislab.humanoid.skeleton import JOINT_INDEX, MIRROR, NUM_JOINTS, BodyShape, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics, joint_angles_to_rotations
 from tennislab.kinematics.rotations import quat_geodesic
@@ -66,19 +67,20 @@ def test_racket_head_site_follows_the_wrist(handedness, grip):
     cfg = HumanoidConfig(handedness=handedness, grip=grip)
     model = build_model(cfg)
     layout = HumanoidLayout.from_model(model)
+    rest = mujoco.MjData(model)
+    mujoco.mj_kinematics(model, rest)
+    rest_head = rest.site_xpos[layout.racket_head_site_id].copy()
     qpos = _random_qpos(model, layout, 6, seed=2)
     pos, world = _torch_fk(layout, qpos, cfg.shape)
-    centre, normal, axis = (torch.as_tensor(v) for v in racket_head_in_wrist(cfg.racket, handedness, grip, cfg.shape))
-    from tennislab.kinematics.rotations import quat_apply
-
-    wrist = dominant_wrist(handedness)
-    expect_centre = pos[:, wrist] + quat_apply(world[:, wrist], centre)
+    centre, normal, axis = racket_head_world(pos, world, cfg.racket, handedness, grip, cfg.shape)
     for i, d in enumerate(_kinematics(model, qpos)):
         site = layout.racket_head_site_id
-        np.testing.assert_allclose(d.site_xpos[site], expect_centre[i].numpy(), atol=1e-5)
+        np.testing.assert_allclose(d.site_xpos[site], centre[i].numpy(), atol=1e-5)
         frame = d.site_xmat[site].reshape(3, 3)
-        np.testing.assert_allclose(frame[:, 2], quat_apply(world[i, wrist], normal).numpy(), atol=1e-6)
-        np.testing.assert_allclose(frame[:, 0], quat_apply(world[i, wrist], axis).numpy(), atol=1e-6)
+        np.testing.assert_allclose(frame[:, 2], normal[i].numpy(), atol=1e-6)
+        np.testing.assert_allclose(frame[:, 0], axis[i].numpy(), atol=1e-6)
+        # the racket moved with the wrist: it is not where the rest pose puts it
+        assert np.linalg.norm(d.site_xpos[site] - rest_head) > 0.1
         # the head geom is centred on the site
         np.testing.assert_allclose(d.geom_xpos[layout.racket_head_geom_id], d.site_xpos[site], atol=1e-9)
 
@@ -257,3 +259,40 @@ def test_bad_configs_are_user_errors():
     ):
         with pytest.raises(UserError):
             build_spec(cfg)
+
+
+def test_racket_sensors_report_the_head_every_physics_step_in_rollout():
+    from mujoco import rollout
+
+    model = build_model(HumanoidConfig(grip="semi_western"))
+    layout = HumanoidLayout.from_model(model)
+    assert sorted(layout.racket_sensor_adr) == sorted(RACKET_SENSORS)
+    d = mujoco.MjData(model)
+    spec_full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    initial = np.zeros(mujoco.mj_stateSize(model, spec_full))
+    mujoco.mj_getState(model, d, initial, spec_full)
+    rng = np.random.default_rng(7)
+    ctrl = np.zeros((1, 30, model.nu))
+    ctrl[..., layout.pd_actuator_ids] = rng.uniform(-1.0, 1.0, NUM_HINGES)  # a fast swing from rest
+    states, sensors = rollout.rollout(model, d, initial[None], ctrl)
+    a = layout.racket_sensor_adr
+    head = sensors[0][:, a["pos"] : a["pos"] + 3]
+    for t in (5, 17, 29):
+        # sensors of step t describe the state before that step: the state stored after step t - 1
+        mujoco.mj_setState(model, d, states[0, t - 1], spec_full)
+        mujoco.mj_forward(model, d)
+        site = layout.racket_head_site_id
+        np.testing.assert_allclose(head[t], d.site_xpos[site], atol=1e-9)
+        frame = d.site_xmat[site].reshape(3, 3)
+        np.testing.assert_allclose(sensors[0, t, a["normal"] : a["normal"] + 3], frame[:, 2], atol=1e-9)
+        np.testing.assert_allclose(sensors[0, t, a["axis"] : a["axis"] + 3], frame[:, 0], atol=1e-9)
+        velocity = np.zeros(6)
+        mujoco.mj_objectVelocity(model, d, mujoco.mjtObj.mjOBJ_SITE, site, velocity, 0)
+        np.testing.assert_allclose(sensors[0, t, a["linvel"] : a["linvel"] + 3], velocity[3:], atol=1e-9)
+        np.testing.assert_allclose(sensors[0, t, a["angvel"] : a["angvel"] + 3], velocity[:3], atol=1e-9)
+    # and the velocity is the rate of change of the position
+    linvel = sensors[0][:, a["linvel"] : a["linvel"] + 3]
+    central = (head[2:] - head[:-2]) / (2 * model.opt.timestep)
+    assert np.abs(linvel).max() > 1.0
+    np.testing.assert_allclose(central[10:], linvel[11:-1], atol=0.1 * np.abs(linvel).max())
+    assert HumanoidLayout.from_model(build_model(HumanoidConfig(racket_sensors=False))).racket_sensor_adr == {}
