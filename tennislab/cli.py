@@ -23,6 +23,7 @@ Leaf = tuple[str, str]
 Group = tuple[str, dict[str, Leaf]]
 COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
+    "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
 }
 
 
