@@ -36,6 +36,7 @@ import mujoco.rollout
 import numpy as np
 
 from tennislab.errors import UserError
+from tennislab.physics.racket import RacketHead, swept_racket_hit
 from tennislab.physics.world import BOUNCE, NET, BallFlight
 
 _FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS.value
@@ -124,6 +125,14 @@ class SimBackend(Protocol):
 
 
 @dataclasses.dataclass(frozen=True)
+class RacketSite:
+    """A racket in the loop: its head site (z axis = face normal, origin = head centre) and head."""
+
+    site: str
+    head: RacketHead = RacketHead()
+
+
+@dataclasses.dataclass(frozen=True)
 class RacketProbe:
     """Where one racket's head pose and body COM sit in sensordata, and which body takes the reaction."""
 
@@ -131,13 +140,15 @@ class RacketProbe:
     quat_adr: int
     com_adr: int
     body_id: int
+    head: RacketHead
 
     @staticmethod
     def sensor_names(site_name: str) -> tuple[str, str, str]:
         return f"{site_name}__pos", f"{site_name}__quat", f"{site_name}__com"
 
     @classmethod
-    def from_model(cls, model: mujoco.MjModel, site_name: str) -> "RacketProbe":
+    def from_model(cls, model: mujoco.MjModel, racket: RacketSite) -> "RacketProbe":
+        site_name = racket.site
         site_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, site_name)
         if site_id < 0:
             raise ValueError(f"model has no racket site {site_name!r}")
@@ -147,7 +158,7 @@ class RacketProbe:
             if sid < 0:
                 raise ValueError(f"model lacks sensor {name!r}: build it with add_racket_sensors")
             adrs.append(int(model.sensor_adr[sid]))
-        return cls(*adrs, body_id=int(model.site_bodyid[site_id]))
+        return cls(*adrs, body_id=int(model.site_bodyid[site_id]), head=racket.head)
 
 
 def add_racket_sensors(spec: mujoco.MjSpec, site_name: str) -> None:
@@ -187,17 +198,17 @@ class BatchedSim:
         self,
         model: mujoco.MjModel,
         cfg: SimConfig,
-        racket_sites: Sequence[str] = (),
+        rackets: Sequence[RacketSite] = (),
         flight: BallFlight | None = None,
     ) -> None:
-        """`racket_sites`: head sites carrying add_racket_sensors; `flight`: the ball's dynamics
+        """`rackets`: head sites carrying add_racket_sensors; `flight`: the ball's dynamics
         (stepped once per physics step), or None for a simulation without a ball."""
         self.cfg = cfg
         self.num_worlds = cfg.num_worlds
         self.model = copy.copy(model)
         self.model.opt.timestep = cfg.dt
         self.layout = _StateLayout(self.model)
-        self.rackets = [RacketProbe.from_model(self.model, s) for s in racket_sites]
+        self.rackets = [RacketProbe.from_model(self.model, racket) for racket in rackets]
         self.flight = flight
         n, k = cfg.num_worlds, cfg.substeps
         self._pool = mujoco.rollout.Rollout(nthread=cfg.threads)
@@ -335,17 +346,14 @@ class BatchedSim:
     # -- ball -----------------------------------------------------------------------------------
 
     def _init_ball_state(self, data: mujoco.MjData) -> None:
-        n, r = self.num_worlds, len(self.rackets)
+        n = self.num_worlds
         self._ball_pos = np.zeros((n, 3))
         self._ball_vel = np.zeros((n, 3))
         self._ball_spin = np.zeros((n, 3))
         self._ball_in_play = np.zeros(n, dtype=bool)
         mujoco.mj_sensorPos(self.model, data)
-        sens = data.sensordata
-        self._rest_racket_pos = np.array([sens[p.pos_adr : p.pos_adr + 3] for p in self.rackets]).reshape(r, 3)
-        self._rest_racket_quat = np.array([sens[p.quat_adr : p.quat_adr + 4] for p in self.rackets]).reshape(r, 4)
-        self._racket_pos = np.broadcast_to(self._rest_racket_pos, (n, r, 3)).copy()
-        self._racket_quat = np.broadcast_to(self._rest_racket_quat, (n, r, 4)).copy()
+        self._sensors[:, 0] = data.sensordata
+        self._racket_pos, self._racket_quat = self._racket_pose(0)
         self._racket_known = np.zeros(n, dtype=bool)
 
     def _forget_racket(self, mask: np.ndarray) -> None:
@@ -353,29 +361,68 @@ class BatchedSim:
         self._racket_known[mask] = False
 
     def _fly_balls(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Fly the balls in play through this control step's substeps, one physics step behind."""
-        n, r, k = self.num_worlds, len(self.rackets), self.cfg.substeps
-        racket_hit = np.zeros((n, r), dtype=bool)
+        """Fly the balls in play through this control step's substeps, one physics step behind,
+        testing every racket over every step."""
+        n, k = self.num_worlds, self.cfg.substeps
+        racket_hit = np.zeros((n, len(self.rackets)), dtype=bool)
         bounced = np.zeros(n, dtype=bool)
         hit_net = np.zeros(n, dtype=bool)
-        if r:
-            # Worlds fresh from a reset have no pose one step back: start their first interval static.
-            first_pos, first_quat = self._racket_pose(0)
-            unknown = ~self._racket_known
-            self._racket_pos[unknown] = first_pos[unknown]
-            self._racket_quat[unknown] = first_quat[unknown]
-            self._racket_known[:] = True
+        # Worlds fresh from a reset have no pose one step back: start their first interval static.
+        first_pos, first_quat = self._racket_pose(0)
+        unknown = ~self._racket_known
+        self._racket_pos[unknown] = first_pos[unknown]
+        self._racket_quat[unknown] = first_quat[unknown]
+        self._racket_known[:] = True
         play = np.flatnonzero(self._ball_in_play) if self.flight is not None else np.zeros(0, dtype=int)
         for j in range(k):
-            pos, quat = self._racket_pose(j) if r else (self._racket_pos, self._racket_quat)
             if len(play):
-                ball = (self._ball_pos[play], self._ball_vel[play], self._ball_spin[play])
-                new_pos, new_vel, new_spin, events = self.flight.step(*ball, self.cfg.dt)
+                pos, quat = self._racket_pose(j)
+                start = (self._ball_pos[play], self._ball_vel[play], self._ball_spin[play])
+                end_pos, end_vel, end_spin, events = self.flight.step(*start, self.cfg.dt)
                 bounced[play[events.happened(BOUNCE, len(play))]] = True
                 hit_net[play[events.happened(NET, len(play))]] = True
-                self._ball_pos[play], self._ball_vel[play], self._ball_spin[play] = new_pos, new_vel, new_spin
-            self._racket_pos, self._racket_quat = pos, quat
+                for r in range(len(self.rackets)):
+                    hit = self._racket_test(j, r, play, start, (end_pos, end_vel, end_spin), pos[play, r], quat[play, r])
+                    racket_hit[play[hit], r] = True
+                self._ball_pos[play], self._ball_vel[play], self._ball_spin[play] = end_pos, end_vel, end_spin
+            # Read the poses after the tests: a hit rolls its world again from substep j + 1 on.
+            self._racket_pos, self._racket_quat = self._racket_pose(j)
+        self._retire_resting_balls()
         return racket_hit, bounced, hit_net
+
+    def _racket_test(self, substep, r, play, start, end, head_pos, head_quat) -> np.ndarray:
+        """Swept test of racket r against the balls in play over one step; applies hits in place
+        (to `end` and, through a re-roll, to the racket). Returns the (len(play),) hit mask."""
+        probe = self.rackets[r]
+        prev_pos, prev_quat = self._racket_pos[play, r], self._racket_quat[play, r]
+        p0, v0, w0 = start
+        p1, v1, w1 = end
+        # Broad phase in numpy, so that a step with every ball far from its racket costs little.
+        reach = probe.head.radius_m + probe.head.thickness_m + self.flight.params.radius_m + 0.05
+        travel = np.linalg.norm(p1 - p0, axis=1) + np.linalg.norm(head_pos - prev_pos, axis=1)
+        near = np.flatnonzero(np.linalg.norm(p0 - prev_pos, axis=1) <= reach + travel)
+        hit = np.zeros(len(play), dtype=bool)
+        if not len(near):
+            return hit
+        out = swept_racket_hit(
+            p0[near], v0[near], p1[near], v1[near], w0[near], prev_pos[near], prev_quat[near],
+            head_pos[near], head_quat[near], self.cfg.dt, probe.head, self.flight.params,
+        )
+        if not out.hit.any():
+            return hit
+        rows = near[out.hit]
+        p1[rows], v1[rows], w1[rows] = out.pos[out.hit], out.vel[out.hit], out.spin[out.hit]
+        hit[rows] = True
+        self._push_rackets(play[rows], substep, np.full(len(rows), r), out.reaction[out.hit], out.contact_point[out.hit])
+        return hit
+
+    def _retire_resting_balls(self) -> None:
+        """A ball that has come to rest on the ground is out of play (it would only cost time)."""
+        if self.flight is None:
+            return
+        on_ground = self._ball_pos[:, 2] <= self.flight.params.radius_m + 1e-6
+        still = np.abs(self._ball_vel[:, 2]) < self.flight.rest_speed
+        self._ball_in_play &= ~(on_ground & still)
 
     def launch_ball(self, mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, spin: np.ndarray) -> None:
         """Put a ball in play in the worlds of `mask` (one row each, or one row for all)."""
@@ -399,8 +446,11 @@ class BatchedSim:
     def _racket_pose(self, substep: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, R, 3) head centres and (N, R, 4) orientations at the start of `substep`."""
         sens = self._sensors[:, substep]
-        pos = np.stack([sens[:, p.pos_adr : p.pos_adr + 3] for p in self.rackets], axis=1)
-        quat = np.stack([sens[:, p.quat_adr : p.quat_adr + 4] for p in self.rackets], axis=1)
+        pos = np.zeros((self.num_worlds, len(self.rackets), 3))
+        quat = np.zeros((self.num_worlds, len(self.rackets), 4))
+        for r, probe in enumerate(self.rackets):
+            pos[:, r] = sens[:, probe.pos_adr : probe.pos_adr + 3]
+            quat[:, r] = sens[:, probe.quat_adr : probe.quat_adr + 4]
         return pos, quat
 
     # -- input checks ---------------------------------------------------------------------------

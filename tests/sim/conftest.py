@@ -18,7 +18,8 @@ def chain_spec(links: int = 3, kp: float = 200.0, damping: float = 20.0) -> mujo
     spec = mujoco.MjSpec()
     spec.option.timestep = 1 / 120
     spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1], friction=[1.0, 0.005, 0.0001])
-    torso = spec.worldbody.add_body(name="torso", pos=[0, 0, 1.0])
+    # away from the net plane (y = 0), which the ball flight model treats as a net
+    torso = spec.worldbody.add_body(name="torso", pos=[0, -5.0, 1.0])
     torso.add_freejoint(name="root")
     torso.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[0.1, 0.3, 0], density=900)
     parent = torso

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from tennislab.errors import UserError
-from tennislab.sim.core import BatchedSim, SimConfig
+from tennislab.sim.core import BatchedSim, RacketSite, SimConfig
 
 from .conftest import RACKET_SITE
 
@@ -14,7 +14,7 @@ def _random_ctrl(model, n, rng):
 
 
 def _sim(model, n=6, hz=120, **kw):
-    return BatchedSim(model, SimConfig(num_worlds=n, physics_hz=hz, nthread=2, **kw), racket_sites=[RACKET_SITE])
+    return BatchedSim(model, SimConfig(num_worlds=n, physics_hz=hz, nthread=2, **kw), rackets=[RacketSite(RACKET_SITE)])
 
 
 def test_subset_reset_leaves_other_worlds_bit_identical(chain_model):
