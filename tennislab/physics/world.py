@@ -14,11 +14,11 @@ import dataclasses
 
 import numpy as np
 
-from tennislab.court.geometry import NET_POST_X, net_height
+from tennislab.court.geometry import NET_HEIGHT_POST, NET_POST_X, net_height
 from tennislab.physics.ball import (
     MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_step, rk4_step_t, spin_speed_of, substeps_for,
 )
-from tennislab.physics.surface import SURFACES, Surface, bounce, sphere_impact
+from tennislab.physics.surface import SURFACES, Surface, sphere_impact
 
 BOUNCE, NET = 0, 1
 EVENT_NAMES = {BOUNCE: "bounce", NET: "net"}
@@ -137,11 +137,13 @@ class BallFlight:
         parts: list[StepEvents] = []
         for k in range(n_sub):
             new_p, new_v = rk4_step_t(p_t, v_t, w_t, spin_speed, h, self.params)
-            maybe = self._maybe_contact(p_t, new_p)
+            ground, net = self._maybe_contact(p_t, new_p)
+            maybe = ground | net
             if maybe.any():
                 idx = np.nonzero(maybe)[0]
                 p, v, w, ev = self._resolve(
-                    idx, p_t[:, idx].T, v_t[:, idx].T, w_t[:, idx].T, new_p[:, idx].T, new_v[:, idx].T, h, k * h
+                    idx, ground[idx], net[idx],
+                    p_t[:, idx].T, v_t[:, idx].T, w_t[:, idx].T, new_p[:, idx].T, new_v[:, idx].T, h, k * h,
                 )
                 new_p[:, idx], new_v[:, idx], w_t[:, idx] = p.T, v.T, w.T
                 spin_speed[idx] = spin_speed_of(w.T, self.params)
@@ -150,22 +152,25 @@ class BallFlight:
             p_t, v_t = new_p, new_v
         return p_t.T.copy(), v_t.T.copy(), w_t.T.copy(), StepEvents.concatenate(parts)
 
-    def _maybe_contact(self, p0: np.ndarray, p1: np.ndarray) -> np.ndarray:
-        """Component-major start and end positions (3, N) -> balls that may touch court or net."""
+    def _maybe_contact(self, p0: np.ndarray, p1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Component-major start and end positions (3, N) -> (may touch court, may touch net)."""
         r = self.params.radius_m
+        ground = p1[2] < r
         crossed = (p0[1] * p1[1] <= 0.0) | (np.abs(p1[1]) < r)
-        near_posts = np.minimum(np.abs(p0[0]), np.abs(p1[0])) <= NET_POST_X + r
-        return (p1[2] < r) | (crossed & near_posts)
+        net = crossed & (np.minimum(np.abs(p0[0]), np.abs(p1[0])) <= NET_POST_X + r)
+        net &= np.minimum(p0[2], p1[2]) < NET_HEIGHT_POST + r
+        return ground, net
 
-    def _resolve(self, idx, p0, v0, w0, p1, v1, h, t0):
+    def _resolve(self, idx, ground, net, p0, v0, w0, p1, v1, h, t0):
         """Contacts inside one substep for the balls `idx`; returns their end state and events."""
         r = self.params.radius_m
         path = HermitePath.between(p0, v0, p1, v1, h)
-        s_ground = first_contact(lambda q: q[..., 2] - r, path)
+        s_ground = np.full(len(idx), np.nan)
         s_net = np.full(len(idx), np.nan)
-        near_net = np.abs(p0[:, 1]) < np.abs(p1[:, 1] - p0[:, 1]) + r
-        if near_net.any():
-            s_net[near_net] = first_contact(lambda q: net_gap(q, r), path.subset(near_net))
+        if ground.any():
+            s_ground[ground] = first_contact(lambda q: q[..., 2] - r, path.subset(ground))
+        if net.any():
+            s_net[net] = first_contact(lambda q: net_gap(q, r), path.subset(net))
         s = np.fmin(s_ground, s_net)
         has = ~np.isnan(s)
         if not has.any():
@@ -175,24 +180,25 @@ class BallFlight:
         pc, vc = rk4_step(p0[sel], v0[sel], w0[sel], tau, self.params)
         wc = w0[sel]
         is_net = s_net[sel] <= np.nan_to_num(s_ground[sel], nan=np.inf)
-        # Ground contacts.
-        g = ~is_net
-        resting = g & (vc[:, 2] > -self.rest_speed)
-        vb, wb, _ = bounce(vc[g], wc[g], self.surface, self.params)
-        # A resting ball grips and rolls without bouncing.
-        vr, wr, _ = sphere_impact(
-            vc[resting], wc[resting], np.tile([0.0, 0.0, 1.0], (int(resting.sum()), 1)), 0.0, 0.0, 1e9, 0.0,
-            self.params,
-        )
         va, wa = vc.copy(), wc.copy()
-        va[g], wa[g] = vb, wb
-        va[resting], wa[resting] = vr, wr
-        pc[g, 2] = np.maximum(pc[g, 2], r)
-        # Net contacts.
-        normal = net_normal(pc[is_net], vc[is_net, 1])
-        va[is_net], wa[is_net], _ = sphere_impact(
-            vc[is_net], wc[is_net], normal, 0.0, self.net.restitution, self.net.friction, 0.0, self.params
-        )
+        g = ~is_net
+        # A ball meeting the court slower than rest_speed grips and rolls instead of bouncing.
+        resting = g & (vc[:, 2] > -self.rest_speed)
+        if g.any():
+            rest = resting[g]
+            up = np.zeros((int(g.sum()), 3))
+            up[:, 2] = 1.0
+            surf = self.surface
+            va[g], wa[g], _ = sphere_impact(
+                vc[g], wc[g], up, 0.0, np.where(rest, 0.0, surf.restitution), np.where(rest, 1e9, surf.friction),
+                np.where(rest, 0.0, surf.tangential_restitution), self.params,
+            )
+            pc[g, 2] = np.maximum(pc[g, 2], r)
+        if is_net.any():
+            normal = net_normal(pc[is_net], vc[is_net, 1])
+            va[is_net], wa[is_net], _ = sphere_impact(
+                vc[is_net], wc[is_net], normal, 0.0, self.net.restitution, self.net.friction, 0.0, self.params
+            )
         # Finish the substep with the new state.
         pe, ve = rk4_step(pc, va, wa, h - tau, self.params)
         p1, v1, w1 = p1.copy(), v1.copy(), w0.copy()
