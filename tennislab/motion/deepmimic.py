@@ -21,9 +21,9 @@ import torch
 
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
-from tennislab.kinematics.rotations import axis_angle_to_quat, quat_slerp
+from tennislab.kinematics.rotations import axis_angle_to_quat
 from tennislab.motion.clip import MotionClip
-from tennislab.motion.retarget import SourceSkeleton, retarget
+from tennislab.motion.retarget import SourceSkeleton, resample, retarget
 
 URDF_SCALE = 0.25
 FRAME_JOINTS = (
@@ -130,18 +130,6 @@ def _repeat_cycles(root: np.ndarray, rotations: np.ndarray, cycles: int) -> tupl
     return np.concatenate([root, *shifted]), np.concatenate([rotations] + [rotations[1:]] * (cycles - 1))
 
 
-def _resample(times: np.ndarray, root: np.ndarray, rotations: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
-    """Root positions and rotations at a steady `fps` (linear / slerp between keyframes)."""
-    target = np.arange(0.0, times[-1] + 1e-9, 1.0 / fps)
-    seg = np.clip(np.searchsorted(times, target, side="right") - 1, 0, len(times) - 2)
-    frac = np.clip((target - times[seg]) / (times[seg + 1] - times[seg]), 0.0, 1.0)
-    root_out = root[seg] + frac[:, None] * (root[seg + 1] - root[seg])
-    q = torch.as_tensor(rotations)
-    t = torch.as_tensor(frac)[:, None].expand(len(frac), rotations.shape[1])
-    rot_out = quat_slerp(q[seg], q[seg + 1], t).numpy()
-    return root_out, rot_out
-
-
 def load_deepmimic(path: str | Path, fps: float = 30.0, cycles: int = 1, shape: BodyShape = BodyShape()) -> MotionClip:
     """A DeepMimic clip retargeted onto our skeleton of `shape`, resampled to `fps`, grounded.
 
@@ -164,7 +152,7 @@ def load_deepmimic(path: str | Path, fps: float = 30.0, cycles: int = 1, shape: 
         root, rotations = _repeat_cycles(root, rotations, cycles)
         durations = np.tile(durations, cycles)
     times = np.concatenate([[0.0], np.cumsum(durations)])
-    root, rotations = _resample(times, root, rotations, fps)
+    root, rotations = resample(times, root, rotations, fps)
     name = path.stem.removeprefix("humanoid3d_")
     return retarget(
         skeleton, root, rotations, JOINT_MAP, fps, shape, SPINE_CHAINS,

@@ -25,6 +25,7 @@ from tennislab.kinematics.rotations import (
     quat_conjugate,
     quat_multiply,
     quat_normalize,
+    quat_slerp,
     quat_standardize,
     quat_to_axis_angle,
 )
@@ -69,6 +70,19 @@ def tree_forward_kinematics(root_pos: torch.Tensor, rotations: torch.Tensor, off
         world_pos.append(world_pos[p] + quat_apply(world_rot[p], offsets[j].expand_as(root_pos)))
         world_rot.append(quat_multiply(world_rot[p], rotations[..., j, :]))
     return torch.stack(world_pos, -2), torch.stack(world_rot, -2)
+
+
+def resample(times: np.ndarray, root: np.ndarray, rotations: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Root positions and local rotations sampled at `times` (K,), resampled to a steady `fps`
+    from t = 0 to the last keyframe (linear / slerp between keyframes)."""
+    target = np.arange(0.0, times[-1] + 1e-9, 1.0 / fps)
+    seg = np.clip(np.searchsorted(times, target, side="right") - 1, 0, len(times) - 2)
+    frac = np.clip((target - times[seg]) / (times[seg + 1] - times[seg]), 0.0, 1.0)
+    root_out = root[seg] + frac[:, None] * (root[seg + 1] - root[seg])
+    q = torch.as_tensor(rotations)
+    t = torch.as_tensor(frac)[:, None].expand(len(frac), rotations.shape[1])
+    rot_out = quat_slerp(q[seg], q[seg + 1], t).numpy()
+    return root_out, rot_out
 
 
 def _rest_world_positions(offsets: np.ndarray, parents: Sequence[int]) -> np.ndarray:

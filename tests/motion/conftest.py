@@ -13,7 +13,7 @@ def random_clip(seed: int = 0, frames: int = 40, **kw) -> MotionClip:
     q[..., 0] = np.abs(q[..., 0])
     root = np.cumsum(rng.normal(scale=0.02, size=(frames, 3)), axis=0) + [0.0, -11.0, 0.95]
     contacts = [Contact(frame=5, own=True, stroke="forehand", position=(0.5, -11.0, 1.0)), Contact(frame=20, own=False)]
-    return MotionClip(fps=30.0, root_pos=root, rotations=q, contacts=contacts, **kw)
+    return MotionClip(fps=30.0, root_pos=root, rotations=q, contacts=[c for c in contacts if c.frame < frames], **kw)
 
 
 @pytest.fixture

@@ -1,0 +1,94 @@
+import dataclasses
+
+import numpy as np
+import pytest
+
+from tennislab.errors import UserError
+from tennislab.humanoid.skeleton import BodyShape
+from tennislab.motion.bvh import clip_to_bvh, export_bvh, format_bvh, import_bvh, parse_bvh
+from tennislab.motion.clip import MotionClip
+
+
+def _same_rotations(a: np.ndarray, b: np.ndarray) -> float:
+    """Largest quaternion difference up to sign."""
+    return float(np.minimum(np.abs(a - b), np.abs(a + b)).max())
+
+
+def test_own_export_round_trips_exactly(tmp_path, make_clip):
+    shape = BodyShape(height_m=1.68, leg_scale=1.05, arm_scale=0.95, torso_scale=1.02, shoulder_width_scale=1.1)
+    clip = make_clip(frames=30, shape=shape)
+    export_bvh(tmp_path / "a.bvh", clip)
+    back = import_bvh(tmp_path / "a.bvh")
+    assert back.fps == clip.fps and back.num_frames == clip.num_frames
+    assert np.abs(back.root_pos - clip.root_pos).max() < 1e-6
+    assert _same_rotations(back.rotations, clip.rotations) < 1e-6
+    for field in ("height_m", "leg_scale", "arm_scale", "torso_scale", "shoulder_width_scale", "hip_width_scale"):
+        assert getattr(back.shape, field) == pytest.approx(getattr(shape, field), abs=1e-6)
+    assert np.abs(back.joint_positions() - clip.joint_positions()).max() < 1e-6
+    text = (tmp_path / "a.bvh").read_text()
+    assert text.startswith("HIERARCHY\nROOT Pelvis") and "End Site" in text
+
+
+def test_gimbal_lock_poses_round_trip(tmp_path, make_clip):
+    clip = make_clip(frames=4)
+    half = np.sqrt(0.5)
+    clip.rotations[:, 5] = [half, half, 0.0, 0.0]  # 90 degrees about x: the middle angle of Z-X-Y locks
+    clip.rotations[:, 6] = [half, 0.0, half, 0.0]
+    export_bvh(tmp_path / "g.bvh", clip)
+    assert _same_rotations(import_bvh(tmp_path / "g.bvh").rotations, clip.rotations) < 1e-6
+
+
+MIXAMO = {
+    "Pelvis": "Hips", "L_Hip": "LeftUpLeg", "R_Hip": "RightUpLeg", "Torso": "Spine", "L_Knee": "LeftLeg",
+    "R_Knee": "RightLeg", "Spine": "Spine1", "L_Ankle": "LeftFoot", "R_Ankle": "RightFoot", "Chest": "Spine2",
+    "L_Toe": "LeftToeBase", "R_Toe": "RightToeBase", "Neck": "Neck", "L_Thorax": "LeftShoulder",
+    "R_Thorax": "RightShoulder", "Head": "Head", "L_Shoulder": "LeftArm", "R_Shoulder": "RightArm",
+    "L_Elbow": "LeftForeArm", "R_Elbow": "RightForeArm", "L_Wrist": "LeftHand", "R_Wrist": "RightHand",
+    "L_Hand": "LeftHandIndex1", "R_Hand": "RightHandIndex1",
+}
+
+
+def test_foreign_names_channel_order_and_units_are_retargeted(tmp_path, make_clip):
+    clip = make_clip(frames=20)
+    clip.rotations[:] = clip.rotations[:1]  # a held random pose at a fixed height: grounding shifts all frames alike
+    clip.root_pos[:, 2] = 1.0
+    bvh = clip_to_bvh(clip, order="XYZ")
+    bvh.names = [MIXAMO[n] for n in bvh.names]
+    bvh.offsets *= 100.0  # centimetres
+    bvh.motion[:, :3] *= 100.0
+    bvh.end_sites = {}
+    (tmp_path / "m.bvh").write_text(format_bvh(bvh))
+    back = import_bvh(tmp_path / "m.bvh")
+    assert back.meta["joint_map"]["L_Shoulder"] == "LeftArm" and back.meta["joint_map"]["L_Thorax"] == "LeftShoulder"
+    ours, theirs = back.joint_positions(), clip.joint_positions()
+    shift = ours - theirs
+    assert np.abs(shift[..., :2]).max() < 1e-6  # same motion, same proportions...
+    assert np.ptp(shift[..., 2]) < 1e-6  # ...only lifted onto the ground
+    assert back.joint_positions()[..., 2].min() > -0.1
+
+
+def test_resampling_halves_the_frames(tmp_path, make_clip):
+    clip = make_clip(frames=41)
+    export_bvh(tmp_path / "a.bvh", dataclasses.replace(clip, fps=60.0))
+    back = import_bvh(tmp_path / "a.bvh", fps=30.0)
+    assert back.num_frames == 21 and back.fps == 30.0
+    assert np.abs(back.root_pos[5] - clip.root_pos[10]).max() < 1e-6
+
+
+@pytest.mark.parametrize(
+    "text, message",
+    [("", "end of file"), ("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 1 Wrotation\n}", "unknown channels"),
+     ("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n}\nMOTION\nFrames: 2\nFrame Time: 0.1\n1 2 3\n", "expected 2 frames"),
+     ("HIERARCHY\nROOT Hips\n{\nOFFSET 0 zero 0\n", "expected a number")],
+)
+def test_malformed_bvh_is_a_user_error(text, message):
+    with pytest.raises(UserError, match=message):
+        parse_bvh(text)
+
+
+def test_bvh_without_legs_is_a_user_error(tmp_path):
+    (tmp_path / "x.bvh").write_text("HIERARCHY\nROOT Hips\n{\nOFFSET 0 0 0\nCHANNELS 3 Xposition Yposition Zposition\n}\nMOTION\nFrames: 1\nFrame Time: 0.1\n1 2 3\n")
+    with pytest.raises(UserError, match="could not find the joints"):
+        import_bvh(tmp_path / "x.bvh")
+    with pytest.raises(UserError, match="not found"):
+        import_bvh(tmp_path / "nothing.bvh")
