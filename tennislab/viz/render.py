@@ -115,18 +115,22 @@ class SceneRenderer:
         self._gl.make_current()
         mujoco.mjv_updateScene(self.model, self._data, self._option, None, _free_camera(camera),
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
-        self._set_field_of_view(camera.fovy_deg)
+        self._set_frustum(camera)
         if trail is not None and len(trail):
             self._add_trail(np.asarray(trail, dtype=float))
         mujoco.mjr_render(self._rect, self._scene, self._context)
         mujoco.mjr_readPixels(self._pixels, None, self._rect, self._context)
         return np.flipud(self._pixels).copy()
 
-    def _set_field_of_view(self, fovy_deg: float) -> None:
-        """The free camera takes its field of view from the model; ours comes from the Camera."""
+    def _set_frustum(self, camera: Camera) -> None:
+        """The free camera takes its field of view from the model, and its far plane from the
+        model's size (a small model seen from afar would be clipped): both come from the Camera."""
+        far = max(self.model.vis.map.zfar * self.model.stat.extent, 2.0 * (camera.distance + self.model.stat.extent))
+        half_height = np.tan(np.radians(camera.fovy_deg) / 2)
         for glcam in self._scene.camera:
-            half = glcam.frustum_near * np.tan(np.radians(fovy_deg) / 2)
-            glcam.frustum_bottom, glcam.frustum_top, glcam.frustum_center = -half, half, 0.0
+            glcam.frustum_far = far
+            glcam.frustum_bottom, glcam.frustum_top = -half_height * glcam.frustum_near, half_height * glcam.frustum_near
+            glcam.frustum_center = 0.0
 
     def _add_trail(self, points: np.ndarray) -> None:
         room = self._scene.maxgeom - self._scene.ngeom
