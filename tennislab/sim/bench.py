@@ -39,6 +39,8 @@ class SimBenchArgs:
     """interleaved timing rounds (medians reported)"""
     nthread: int | None = None
     """threads for both candidates; None = all cores"""
+    per_physics_step: bool = False
+    """also time the design not taken: one rollout call per physics step (Python between steps)"""
     seed: int = 0
     json: bool = False
     """print the results as JSON"""
@@ -167,12 +169,26 @@ def _measure(world: _BenchWorld, sim: BatchedSim, mode: ActionMode, args: SimBen
     def raw() -> None:
         raw_pool.rollout(models, raw_datas, start, raw_controls, skip_checks=True, nstep=nstep)
 
+    step_state = np.empty((cfg.num_worlds, 1, start.shape[1]))
+
+    def per_physics_step() -> None:
+        state = start
+        for k in range(nstep):
+            raw_pool.rollout(
+                models, raw_datas, state, raw_controls[:, k : k + 1], skip_checks=True, nstep=1, state=step_state
+            )
+            state = np.ascontiguousarray(step_state[:, 0])
+
     samples = cfg.num_worlds * args.control_steps
+    candidates = {"raw": (raw, samples), "sim": (ours, samples)}
+    if args.per_physics_step:
+        candidates["per_physics_step"] = (per_physics_step, samples)
     try:
-        timings = compare({"raw": (raw, samples), "sim": (ours, samples)}, unit="samples", rounds=args.rounds)
+        timings = compare(candidates, unit="samples", rounds=args.rounds)
     finally:
         raw_pool.close()
     raw_rate, sim_rate = timings[0].rate, timings[1].rate
+    extra = {"per_physics_step_ratio": timings[2].rate / raw_rate} if args.per_physics_step else {}
     return {
         "physics_hz": cfg.physics_hz,
         "worlds": cfg.num_worlds,
@@ -182,6 +198,7 @@ def _measure(world: _BenchWorld, sim: BatchedSim, mode: ActionMode, args: SimBen
         "ratio": sim_rate / raw_rate,
         "raw_physics_steps_per_s": raw_rate * cfg.substeps,
         "unstable_worlds": sim.unstable_total,
+        **extra,
     }
 
 

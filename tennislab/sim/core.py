@@ -258,6 +258,7 @@ class BatchedSim:
             self._state[unstable] = self._reset_state[unstable]
             self._forget_racket(unstable)
             self._ball_in_play[unstable] = False
+            racket_hit[unstable] = bounced[unstable] = hit_net[unstable] = False
             self.unstable_total += int(unstable.sum())
         return StepInfo(unstable=unstable, racket_hit=racket_hit, bounced=bounced, hit_net=hit_net)
 
