@@ -135,12 +135,12 @@ def _add_lights(spec: mujoco.MjSpec) -> None:
 
 
 def _add_skybox(spec: mujoco.MjSpec, style: SurfaceStyle) -> None:
-    """A dark arena all round, speckled like a crowd, darker overhead."""
+    """A dark arena all round, darker overhead. (A speckled "crowd" texture turned into blocks at
+    broadcast zoom, where one texel of a 512 px skybox face covers about 10 px.)"""
     stands = np.asarray(style.stands)
     spec.add_texture(
         name="court_sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX, builtin=mujoco.mjtBuiltin.mjBUILTIN_GRADIENT,
-        rgb1=list(stands * 0.4), rgb2=list(stands), mark=mujoco.mjtMark.mjMARK_RANDOM, random=0.25,
-        markrgb=list(np.minimum(stands * 1.5 + 0.03, 1.0)), width=512, height=512,
+        rgb1=list(stands * 0.4), rgb2=list(stands), width=256, height=256,
     )
 
 
@@ -215,7 +215,8 @@ def _add_net(spec: mujoco.MjSpec) -> None:
     x = np.linspace(-NET_POST_X, NET_POST_X, 65)
     cord = net_height(x)
     verts, faces = _slab_mesh(x, np.zeros_like(x), cord - NET_BAND_HEIGHT, 0.004)
-    _add_mesh_geom(spec, "court_net", verts, faces, (0.03, 0.03, 0.03, 0.35))
+    # alpha per face: the slab has two, and the real net darkens the court behind it by ~17%
+    _add_mesh_geom(spec, "court_net", verts, faces, (0.02, 0.02, 0.02, 0.09))
     verts, faces = _slab_mesh(x, cord - NET_BAND_HEIGHT, cord, 0.012)
     _add_mesh_geom(spec, "court_net_band", verts, faces, (0.95, 0.95, 0.95, 1.0))
     strap_top = float(net_height(0.0)) - NET_BAND_HEIGHT

@@ -93,10 +93,14 @@ def orbit_camera(target: Vec3 = (0.0, 0.0, 0.0), distance: float = 40.0, azimuth
     return Camera(tuple(np.asarray(target) - distance * forward), target, fovy_deg)
 
 
-def orbit_path(n_frames: int, sweep_deg: float = 360.0, **orbit) -> list[Camera]:
-    """`n_frames` orbit cameras sweeping `sweep_deg` of azimuth from orbit_camera's start."""
-    start = orbit.pop("azimuth_deg", 90.0)
-    return [orbit_camera(azimuth_deg=start + a, **orbit) for a in np.linspace(0.0, sweep_deg, n_frames, endpoint=False)]
+def orbit_path(camera: Camera, n_frames: int, sweep_deg: float = 360.0) -> list[Camera]:
+    """`n_frames` views circling `camera`'s target, sweeping `sweep_deg` of azimuth from its own."""
+    if n_frames < 1:
+        raise UserError(f"an orbit needs at least one frame, got {n_frames}")
+    return [
+        orbit_camera(camera.target, camera.distance, camera.azimuth_deg + a, camera.elevation_deg, camera.fovy_deg)
+        for a in np.linspace(0.0, sweep_deg, n_frames, endpoint=False)
+    ]
 
 
 def broadcast_camera() -> Camera:

@@ -14,6 +14,7 @@ from tennislab.viz.cameras import (
     far_end_camera,
     intrinsics,
     orbit_camera,
+    orbit_path,
     project,
     projection_matrix,
     track,
@@ -50,6 +51,17 @@ def test_orbit_angles_round_trip():
     assert cam.azimuth_deg == pytest.approx(37.0)
     assert cam.elevation_deg == pytest.approx(-22.0)
     assert cam.distance == pytest.approx(20.0)
+
+
+def test_orbit_path_circles_the_target_from_the_given_view():
+    start = broadcast_camera()
+    path = orbit_path(start, 4, sweep_deg=180.0)
+    assert np.allclose(path[0].position, start.position) and path[0].fovy_deg == start.fovy_deg
+    for cam, az in zip(path, [0.0, 45.0, 90.0, 135.0]):
+        assert cam.target == pytest.approx(start.target)
+        assert cam.distance == pytest.approx(start.distance)
+        assert cam.elevation_deg == pytest.approx(start.elevation_deg)
+        assert (cam.azimuth_deg - start.azimuth_deg) % 360.0 == pytest.approx(az)
 
 
 def test_tracking_keeps_the_view_and_moves_with_the_point():

@@ -104,7 +104,7 @@ def test_trail_draws_the_recent_path(hard_court):
 
 
 def test_orbit_cameras_one_per_frame(hard_court, tmp_path):
-    path = render_video(hard_court, FrameStates(), orbit_path(4, distance=35.0), tmp_path / "orbit.mp4", SMALL)
+    path = render_video(hard_court, FrameStates(), orbit_path(orbit_camera(distance=35.0), 4), tmp_path / "orbit.mp4", SMALL)
     _, frames = _decode(path)
     assert len(frames) == 4
     assert np.abs(frames[0].astype(int) - frames[1].astype(int)).mean() > 5  # a quarter turn apart
