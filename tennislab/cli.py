@@ -25,7 +25,12 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
     "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
-    "court": ("tennislab.viz.commands:court", "render the empty court of a surface preset (PNG, or an orbiting MP4)"),
+    "motion": ("motion data: generate, import, render, stats", {
+        "import": ("tennislab.motion.commands:import_motion", "retarget mocap (BVH files, the DeepMimic clips in pybullet) onto our skeleton as a dataset"),
+        "export": ("tennislab.motion.commands:export_motion", "write a clip as BVH (opens in Blender)"),
+        "render": ("tennislab.motion.commands:render", "MP4 of the humanoid playing a clip kinematically on the court"),
+        "stats": ("tennislab.motion.commands:stats", "minutes, clips, shots by stroke, jitter and foot sliding of a dataset"),
+    }),
     "bench": ("run a benchmark; figures as ratios measured in one run", {
         "sim": ("tennislab.sim.bench:run", "batched simulation: policy samples/s at 30 Hz beside the raw mujoco.rollout bound"),
         "sim-stability": ("tennislab.sim.bench:stability", "random PD targets over many 10 s episodes; count unstable worlds"),

@@ -316,9 +316,15 @@ def guess_joint_map(names: list[str], parents: list[int]) -> dict[str, str]:
     return found
 
 
-def import_bvh(path: str | Path, shape: Optional[BodyShape] = None, fps: Optional[float] = None) -> MotionClip:
-    """A clip from a BVH file: our own export comes back exactly; anything else is retargeted onto
-    `shape` (default BodyShape()) and grounded. `fps` defaults to the file's frame rate."""
+def import_bvh(
+    path: str | Path,
+    shape: Optional[BodyShape] = None,
+    fps: Optional[float] = None,
+    start_xy: Optional[tuple[float, float]] = None,
+) -> MotionClip:
+    """A clip from a BVH file: our own export comes back exactly (and in place); anything else is
+    retargeted onto `shape` (default BodyShape()), grounded, and moved to start at `start_xy` if
+    given. `fps` defaults to the file's frame rate."""
     path = Path(path)
     if not path.is_file():
         raise UserError(f"BVH file not found: {path}")
@@ -347,5 +353,5 @@ def import_bvh(path: str | Path, shape: Optional[BodyShape] = None, fps: Optiona
         raise UserError(f"{path}: could not find the joints for {', '.join(missing)} among {', '.join(bvh.names)}")
     skeleton = SourceSkeleton(tuple(bvh.names), tuple(bvh.parents), bvh.offsets @ BVH_TO_OURS.T)
     chains = [("Torso", "Spine", "Chest")] if "Chest" in joint_map and "Torso" not in joint_map else []
-    return retarget(skeleton, root, rotations, joint_map, fps, shape or BodyShape(), chains,
+    return retarget(skeleton, root, rotations, joint_map, fps, shape or BodyShape(), chains, start_xy,
                     source="mocap", meta={**meta, "joint_map": joint_map})

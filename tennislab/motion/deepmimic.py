@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tennislab.court.geometry import BASELINE_Y
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
 from tennislab.kinematics.rotations import axis_angle_to_quat
@@ -42,6 +43,8 @@ JOINT_MAP = {
     "L_Shoulder": "left_shoulder", "L_Elbow": "left_elbow", "L_Wrist": "left_wrist",
 }
 SPINE_CHAINS = (("Torso", "Spine", "Chest"),)
+DEFAULT_START_XY = (0.0, -BASELINE_Y - 1.0)
+"""imported clips start a metre behind the near baseline's centre mark"""
 
 
 def motions_dir() -> Path:
@@ -130,8 +133,20 @@ def _repeat_cycles(root: np.ndarray, rotations: np.ndarray, cycles: int) -> tupl
     return np.concatenate([root, *shifted]), np.concatenate([rotations] + [rotations[1:]] * (cycles - 1))
 
 
-def load_deepmimic(path: str | Path, fps: float = 30.0, cycles: int = 1, shape: BodyShape = BodyShape()) -> MotionClip:
-    """A DeepMimic clip retargeted onto our skeleton of `shape`, resampled to `fps`, grounded.
+def clip_loops(path: str | Path) -> bool:
+    """Whether a DeepMimic clip is a cycle that can be repeated (its Loop is "wrap")."""
+    return _parse_frames(Path(path))[1]
+
+
+def load_deepmimic(
+    path: str | Path,
+    fps: float = 30.0,
+    cycles: int = 1,
+    shape: BodyShape = BodyShape(),
+    start_xy: tuple[float, float] = DEFAULT_START_XY,
+) -> MotionClip:
+    """A DeepMimic clip retargeted onto our skeleton of `shape`, resampled to `fps`, grounded,
+    starting at `start_xy` on the court (facing the net, as DeepMimic's clips start facing +x).
 
     A wrapping clip (walk, run, ...) can be repeated `cycles` times into one continuous clip.
     """
@@ -155,7 +170,7 @@ def load_deepmimic(path: str | Path, fps: float = 30.0, cycles: int = 1, shape: 
     root, rotations = resample(times, root, rotations, fps)
     name = path.stem.removeprefix("humanoid3d_")
     return retarget(
-        skeleton, root, rotations, JOINT_MAP, fps, shape, SPINE_CHAINS,
+        skeleton, root, rotations, JOINT_MAP, fps, shape, SPINE_CHAINS, start_xy,
         source="mocap", player=f"deepmimic-{name}",
         meta={"name": name, "origin": f"pybullet_data/data/motions/{path.name}", "cycles": cycles},
     )

@@ -23,14 +23,18 @@ CONTACT_HEIGHT_M = 0.03
 """a sole point lower than this above the ground (z = 0) touches it"""
 
 
-def jitter(positions: Any, fps: float) -> Any:
-    """Mean |d^3 p / dt^3| over frames and joints, in 10^3 m/s^3 (needs T >= 4)."""
+def jitter_terms(positions: Any, fps: float) -> Any:
+    """|d^3 p / dt^3| (..., T-3, J) in m/s^3, by the forward difference over frames t..t+3."""
     if positions.shape[-3] < 4:
         raise ValueError(f"jitter needs at least 4 frames, got {positions.shape[-3]}")
     p = positions
     d3 = (p[..., 3:, :, :] - 3 * p[..., 2:-1, :, :] + 3 * p[..., 1:-2, :, :] - p[..., :-3, :, :]) * fps**3
-    magnitude = ((d3**2).sum(-1)) ** 0.5
-    return magnitude.mean(-1).mean(-1) / 1000.0
+    return ((d3**2).sum(-1)) ** 0.5
+
+
+def jitter(positions: Any, fps: float) -> Any:
+    """Mean |d^3 p / dt^3| over frames and joints, in 10^3 m/s^3 (needs T >= 4)."""
+    return jitter_terms(positions, fps).mean(-1).mean(-1) / 1000.0
 
 
 def sole_points(positions: Any, shape: BodyShape = BodyShape()) -> Any:

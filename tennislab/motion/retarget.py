@@ -12,7 +12,7 @@ vertically so the soles touch the ground.
 from __future__ import annotations
 
 import dataclasses
-from typing import Mapping, Sequence
+from typing import Mapping, Optional, Sequence
 
 import numpy as np
 import torch
@@ -117,6 +117,7 @@ def retarget(
     fps: float,
     shape: BodyShape = BodyShape(),
     spine_chains: Sequence[Sequence[str]] = (),
+    start_xy: Optional[tuple[float, float]] = None,
     **clip_fields,
 ) -> MotionClip:
     """A grounded clip of our skeleton playing the source motion.
@@ -124,7 +125,9 @@ def retarget(
     root_pos (T, 3) and rotations (T, J, 4) are the source root position and local rotations, in
     our axes. `joint_map` maps our joint names to source joint names and must include Pelvis and
     both hips and ankles. Each chain in `spine_chains` (ours, parent first) ends at a mapped joint
-    whose local rotation is spread evenly over the chain. Extra keyword arguments go to MotionClip.
+    whose local rotation is spread evenly over the chain. With `start_xy` the clip is moved over
+    the court so that it starts there (a studio's origin means nothing on a court). Extra keyword
+    arguments go to MotionClip.
     """
     for required in ("Pelvis", "L_Hip", "R_Hip", "L_Ankle", "R_Ankle"):
         if required not in joint_map:
@@ -165,7 +168,10 @@ def retarget(
     scale = _leg_length(our_rest, JOINT_INDEX["L_Hip"], JOINT_INDEX["L_Ankle"]) / _leg_length(
         src_rest, skeleton.index(joint_map["L_Hip"]), skeleton.index(joint_map["L_Ankle"])
     )
-    clip = MotionClip(fps=fps, root_pos=np.asarray(root_pos, dtype=np.float64) * scale, rotations=local.numpy(), shape=shape, **clip_fields)
+    root_pos = np.asarray(root_pos, dtype=np.float64) * scale
+    if start_xy is not None:
+        root_pos[:, :2] += np.asarray(start_xy) - root_pos[0, :2]
+    clip = MotionClip(fps=fps, root_pos=root_pos, rotations=local.numpy(), shape=shape, **clip_fields)
     return ground(clip)
 
 

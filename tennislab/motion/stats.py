@@ -1,0 +1,89 @@
+"""Dataset statistics: how much motion, of which kind, and how clean (jitter, foot sliding).
+
+The quality figures pool every frame of every clip (a long clip weighs more than a short one)
+and skip the frames the clips mark invalid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+from typing import Iterable
+
+import numpy as np
+
+from tennislab.motion.clip import MotionClip
+from tennislab.motion.dataset import shot_counts, style_code
+from tennislab.motion.metrics import foot_slide_terms, jitter_terms, sole_points
+
+
+@dataclasses.dataclass
+class MotionStats:
+    clips: int = 0
+    frames: int = 0
+    minutes: float = 0.0
+    minutes_by_style: dict[str, float] = dataclasses.field(default_factory=dict)
+    minutes_by_source: dict[str, float] = dataclasses.field(default_factory=dict)
+    shots: dict[str, int] = dataclasses.field(default_factory=dict)
+    jitter_1e3_m_s3: float = float("nan")
+    """mean |third derivative| of joint positions over all valid frames, 10^3 m/s^3"""
+    foot_sliding_cm: float = float("nan")
+    """mean horizontal slide per frame of the grounded sole points, cm"""
+    foot_contact_share: float = float("nan")
+    """share of sole-point frame pairs in ground contact"""
+
+
+def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
+    """Aggregate statistics over `clips` (streamed: one clip in memory at a time)."""
+    stats = MotionStats()
+    by_style: Counter[str] = Counter()
+    by_source: Counter[str] = Counter()
+    shots: Counter[str] = Counter()
+    jitter_sum = jitter_count = slide_sum = contact_count = pair_count = 0.0
+    for clip in clips:
+        minutes = clip.duration_s / 60.0
+        stats.clips += 1
+        stats.frames += clip.num_frames
+        stats.minutes += minutes
+        by_style[style_code(clip.handedness, clip.backhand)] += minutes
+        by_source[clip.source] += minutes
+        shots.update(shot_counts(clip))
+        pos = clip.joint_positions()
+        valid = clip.valid
+        if clip.num_frames >= 4:
+            windows = valid[3:] & valid[2:-1] & valid[1:-2] & valid[:-3]
+            terms = jitter_terms(pos, clip.fps)[windows]
+            jitter_sum += float(terms.sum())
+            jitter_count += terms.size
+        if clip.num_frames >= 2:
+            displacement, contact = foot_slide_terms(sole_points(pos, clip.shape))
+            contact = contact & (valid[1:] & valid[:-1])[:, None]
+            slide_sum += float((displacement * contact).sum())
+            contact_count += float(contact.sum())
+            pair_count += float(((valid[1:] & valid[:-1]).sum()) * contact.shape[1])
+    stats.minutes_by_style = dict(sorted(by_style.items()))
+    stats.minutes_by_source = dict(sorted(by_source.items()))
+    stats.shots = dict(sorted(shots.items()))
+    if jitter_count:
+        stats.jitter_1e3_m_s3 = jitter_sum / jitter_count / 1000.0
+    if contact_count:
+        stats.foot_sliding_cm = 100.0 * slide_sum / contact_count
+    if pair_count:
+        stats.foot_contact_share = contact_count / pair_count
+    return stats
+
+
+def format_stats(stats: MotionStats) -> str:
+    """A short human-readable summary."""
+
+    def parts(d: dict, fmt: str) -> str:
+        return ", ".join(f"{k} {fmt.format(v)}" for k, v in d.items()) or "none"
+
+    return "\n".join([
+        f"clips        {stats.clips} ({stats.frames} frames, {stats.minutes:.1f} min)",
+        f"by style     {parts(stats.minutes_by_style, '{:.1f} min')}",
+        f"by source    {parts(stats.minutes_by_source, '{:.1f} min')}",
+        f"shots        {sum(stats.shots.values())}: {parts(stats.shots, '{}')}",
+        f"jitter       {stats.jitter_1e3_m_s3:.3f} x 10^3 m/s^3",
+        f"foot sliding {stats.foot_sliding_cm:.3f} cm ({100 * stats.foot_contact_share:.0f}% of sole points grounded)",
+    ])
