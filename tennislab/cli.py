@@ -25,6 +25,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
     "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
+    "court": ("tennislab.viz.commands:court", "render the empty court of a surface preset (PNG, or an orbiting MP4)"),
     "motion": ("motion data: generate, import, render, stats", {
         "import": ("tennislab.motion.commands:import_motion", "retarget mocap (BVH files, the DeepMimic clips in pybullet) onto our skeleton as a dataset"),
         "export": ("tennislab.motion.commands:export_motion", "write a clip as BVH (opens in Blender)"),
