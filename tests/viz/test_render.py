@@ -137,3 +137,24 @@ def test_a_render_failing_midway_leaves_no_file(hard_court, tmp_path, monkeypatc
     with pytest.raises(RuntimeError):
         render_video(hard_court, FrameStates(mocap_pos=np.zeros((5, 1, 3))), broadcast_camera(), tmp_path / "x.mp4", SMALL)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_a_player_of_the_world_renders_where_projected():
+    from tennislab.humanoid.builder import HumanoidConfig
+    from tennislab.sim.world import WorldOptions, build_world
+
+    world, _ = build_world([HumanoidConfig()], options=WorldOptions(surface="clay"))
+    cam = broadcast_camera()
+    config = RenderConfig(width=320, height=180, shadows=False)
+    data = mujoco.MjData(world)
+    mujoco.mj_kinematics(world, data)
+    pelvis = data.xpos[world.body("near_Pelvis").id].copy()
+    (with_player,) = render_frames(world, FrameStates(), cam, config)
+    (empty,) = render_frames(court_model("clay"), FrameStates(), cam, config)
+    rows, cols = np.nonzero(np.abs(with_player.astype(int) - empty.astype(int)).max(axis=-1) > 40)
+    P = projection_matrix(cam, 320, 180)
+    u, v = project(P, pelvis)
+    feet_v = project(P, pelvis * [1, 1, 0])[1]
+    assert cols.min() <= u <= cols.max() and rows.min() <= v <= rows.max()
+    assert abs(rows.max() - feet_v) < 3           # standing on the ground
+    assert 12 < rows.max() - rows.min() < 40      # ~1.8 m tall at this distance (projection: ~29 px)
