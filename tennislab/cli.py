@@ -25,6 +25,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
     "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
+    "ball": ("tennislab.physics.cli:ball", "simulate one ball: flight with drag and Magnus, bounces, net"),
     "court": ("tennislab.viz.commands:court", "render the empty court of a surface preset (PNG, or an orbiting MP4)"),
     "motion": ("motion data: generate, import, render, stats", {
         "import": ("tennislab.motion.commands:import_motion", "retarget mocap (BVH files, the DeepMimic clips in pybullet) onto our skeleton as a dataset"),
@@ -33,6 +34,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "stats": ("tennislab.motion.commands:stats", "minutes, clips, shots by stroke, jitter and foot sliding of a dataset"),
     }),
     "bench": ("run a benchmark; figures as ratios measured in one run", {
+        "ball": ("tennislab.physics.bench:ball", "ball flight, forecasts of 4,096 balls and the swept racket test"),
         "sim": ("tennislab.sim.bench:run", "batched simulation: policy samples/s at 30 Hz beside the raw mujoco.rollout bound"),
         "sim-stability": ("tennislab.sim.bench:stability", "random PD targets over many 10 s episodes; count unstable worlds"),
     }),

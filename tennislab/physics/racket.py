@@ -22,10 +22,12 @@ import numpy as np
 import torch
 
 from tennislab.kinematics.rotations import (
-    axis_angle_to_quat, quat_apply, quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle,
+    quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle, quat_to_matrix,
 )
 from tennislab.physics.ball import MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_step, substeps_for
 from tennislab.physics.surface import sphere_impact
+
+_CERTIFY_SAMPLES = 32
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,7 +40,7 @@ class RacketHead:
     friction: float = 0.8
     effective_mass_kg: float = math.inf
     """mass the ball meets at the contact (inf: the racket's motion over the step is prescribed)"""
-    contact_tolerance_m: float = 1e-5
+    contact_tolerance_m: float = 1e-4
     """a gap below this counts as touching"""
     max_iterations: int = 400
 
@@ -89,33 +91,40 @@ def disc_closest_point(local: np.ndarray, toward: np.ndarray, head: RacketHead) 
     return closest, normal
 
 
+def _rotate(vec: np.ndarray, rotvec: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Rodrigues: rotate vectors (N, 3) by s (N,) times the rotation vectors (N, 3)."""
+    angle = np.linalg.norm(rotvec, axis=1)
+    axis = rotvec / np.where(angle > 0.0, angle, 1.0)[:, None]
+    a = (s * angle)[:, None]
+    cos, sin = np.cos(a), np.sin(a)
+    along = np.einsum("ij,ij->i", axis, vec)[:, None] * axis
+    return vec * cos + np.cross(axis, vec) * sin + along * (1.0 - cos)
+
+
 class _HeadMotion:
     """The head's pose at fractions s of the step: linear centre, constant-rate rotation."""
 
     def __init__(self, c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray):
         self.c0 = c0
         self.dc = c1 - c0
-        self.q0 = quat_normalize(torch.from_numpy(np.asarray(q0, dtype=np.float64)))
-        q_rel = quat_multiply(quat_normalize(torch.from_numpy(np.asarray(q1, dtype=np.float64))), quat_conjugate(self.q0))
+        q0 = quat_normalize(torch.from_numpy(np.asarray(q0, dtype=np.float64)))
+        q_rel = quat_multiply(quat_normalize(torch.from_numpy(np.asarray(q1, dtype=np.float64))), quat_conjugate(q0))
+        self.rot0 = quat_to_matrix(q0).numpy()  # head frame -> world at the step's start
         self.rotvec = quat_to_axis_angle(q_rel).numpy()  # world frame, over the whole step
 
     def subset(self, idx: np.ndarray) -> "_HeadMotion":
         sub = object.__new__(_HeadMotion)
-        sub.c0, sub.dc, sub.q0, sub.rotvec = self.c0[idx], self.dc[idx], self.q0[idx], self.rotvec[idx]
+        sub.c0, sub.dc, sub.rot0, sub.rotvec = self.c0[idx], self.dc[idx], self.rot0[idx], self.rotvec[idx]
         return sub
 
     def centre(self, s: np.ndarray) -> np.ndarray:
         return self.c0 + s[:, None] * self.dc
 
-    def quat(self, s: np.ndarray) -> torch.Tensor:
-        turn = axis_angle_to_quat(torch.from_numpy(s[:, None] * self.rotvec))
-        return quat_multiply(turn, self.q0)
-
     def to_local(self, s: np.ndarray, world_vec: np.ndarray) -> np.ndarray:
-        return quat_apply(quat_conjugate(self.quat(s)), torch.from_numpy(world_vec)).numpy()
+        return np.einsum("nji,nj->ni", self.rot0, _rotate(world_vec, self.rotvec, -s))
 
     def to_world(self, s: np.ndarray, local_vec: np.ndarray) -> np.ndarray:
-        return quat_apply(self.quat(s), torch.from_numpy(local_vec)).numpy()
+        return _rotate(np.einsum("nij,nj->ni", self.rot0, local_vec), self.rotvec, s)
 
 
 def swept_racket_hit(
@@ -179,7 +188,9 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
     """Fraction (N,) of the step at which each ball first touches its head, NaN if it does not.
 
     Conservative advancement: with L a bound on |d gap / ds| over the rest of the step, no
-    contact can occur within gap / L of the current fraction.
+    contact can occur within gap / L of the current fraction. To skip the long creeping of near
+    misses, the step is first sampled at _CERTIFY_SAMPLES points: an interval whose end gaps sum
+    to more than L times its length cannot hold a contact, and the advance jumps over it.
     """
     n = len(path.h)
     found = np.full(n, np.nan)
@@ -192,22 +203,44 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
     active = np.nonzero(start_distance - path_speed - head_speed <= bounding + head.contact_tolerance_m)[0]
     if not len(active):
         return found
-    s = np.zeros(len(active))
     sub_path, sub_motion = path.subset(active), motion.subset(active)
+    linear = path_speed[active] + head_speed[active]
+    turn = turn[active]
+
+    def gap_and_bound(sp, sm, s, lin, rot):
+        offset = sp.at(s) - sm.centre(s)
+        gap = disc_distance(sm.to_local(s, offset), head) - ball_radius
+        return gap, lin + rot * (np.linalg.norm(offset, axis=1) + lin * (1.0 - s))
+
+    # Certify sample intervals free of contact (one batched evaluation of M x K points).
+    k = _CERTIFY_SAMPLES
+    m = len(active)
+    grid = np.linspace(0.0, 1.0, k + 1)
+    rows = np.repeat(np.arange(m), k + 1)
+    s_rows = np.tile(grid, m)
+    g, _ = gap_and_bound(sub_path.subset(rows), sub_motion.subset(rows), s_rows, linear[rows], turn[rows])
+    g = g.reshape(m, k + 1)
+    bound = (linear + turn * (start_distance[active] + linear))[:, None]  # L over the whole step
+    free = (g[:, :-1] + g[:, 1:]) > bound / k
+    # next_open[i, j]: start of the first interval >= j that may hold a contact (1.0: none).
+    next_open = np.ones((m, k + 1))
+    for j in range(k - 1, -1, -1):
+        next_open[:, j] = np.where(free[:, j], next_open[:, j + 1], grid[j])
+
+    s = np.take_along_axis(next_open, np.zeros((m, 1), int), 1)[:, 0]
+    idx = np.arange(m)
     for _ in range(head.max_iterations):
-        centre = sub_motion.centre(s)
-        offset = sub_path.at(s) - centre
-        gap = disc_distance(sub_motion.to_local(s, offset), head) - ball_radius
+        gap, rate = gap_and_bound(sub_path, sub_motion, s, linear[idx], turn[idx])
         touching = gap <= head.contact_tolerance_m
-        found[active[touching]] = s[touching]
-        linear = path_speed[active] + head_speed[active]
-        bound = linear + turn[active] * (np.linalg.norm(offset, axis=1) + linear * (1.0 - s))
-        s_next = s + gap / np.maximum(bound, 1e-12)
+        found[active[idx[touching]]] = s[touching]
+        s_next = s + gap / np.maximum(rate, 1e-12)
+        cell = np.minimum((s_next * k).astype(int), k)
+        s_next = np.maximum(s_next, next_open[idx, cell])
         keep = ~touching & (s_next <= 1.0)
         if not keep.any():
             break
         if not keep.all():
-            active, sub_path, sub_motion = active[keep], sub_path.subset(keep), sub_motion.subset(keep)
+            idx, sub_path, sub_motion = idx[keep], sub_path.subset(keep), sub_motion.subset(keep)
         s = s_next[keep]
     return found
 

@@ -24,6 +24,7 @@ BOUNCE, NET = 0, 1
 EVENT_NAMES = {BOUNCE: "bounce", NET: "net"}
 _SAMPLES = 16      # samples of a substep's path before bisection (a ball moves <= 8 cm per 1 ms substep)
 _BISECTIONS = 24   # bisections of the first sampled interval that touches: 2^-24 of a substep
+_NEWTON = 6        # Newton iterations on the height cubic for court contacts
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +117,23 @@ def first_contact(gap_fn, path: HermitePath) -> np.ndarray:
     return np.where(hit, np.where(j == 0, 0.0, hi), np.nan)
 
 
+def _ground_contact(path: HermitePath, radius: float) -> np.ndarray:
+    """Fraction of the step at which the ball's height first falls to its radius.
+
+    The height is a cubic in s that is close to linear over a substep: Newton from the secant
+    guess converges in a few iterations. A ball already down at the start touches at s = 0.
+    """
+    z = path.coef[:, :, 2].copy()  # (M, 4) coefficients of the height
+    z[:, 0] -= radius
+    end = z.sum(axis=1)
+    s = np.clip(z[:, 0] / np.maximum(z[:, 0] - end, 1e-300), 0.0, 1.0)
+    for _ in range(_NEWTON):
+        value = ((z[:, 3] * s + z[:, 2]) * s + z[:, 1]) * s + z[:, 0]
+        slope = (3.0 * z[:, 3] * s + 2.0 * z[:, 2]) * s + z[:, 1]
+        s = np.clip(s - value / np.where(slope < 0.0, slope, -1e-300), 0.0, 1.0)
+    return np.where(z[:, 0] <= 0.0, 0.0, s)
+
+
 @dataclasses.dataclass(frozen=True)
 class BallFlight:
     """Batched ball dynamics on a court: eq. 10 flight, bounces on `surface`, the net."""
@@ -138,6 +156,12 @@ class BallFlight:
         for k in range(n_sub):
             new_p, new_v = rk4_step_t(p_t, v_t, w_t, spin_speed, h, self.params)
             ground, net = self._maybe_contact(p_t, new_p)
+            # Balls already resting on the court (see _resolve) stay on it: no new contact to find.
+            resting = ground & (p_t[2] <= self.params.radius_m) & (v_t[2] == 0.0)
+            if resting.any():
+                new_p[2, resting] = self.params.radius_m
+                np.maximum(new_v[2], 0.0, out=new_v[2], where=resting)
+                ground &= ~resting
             maybe = ground | net
             if maybe.any():
                 idx = np.nonzero(maybe)[0]
@@ -168,7 +192,7 @@ class BallFlight:
         s_ground = np.full(len(idx), np.nan)
         s_net = np.full(len(idx), np.nan)
         if ground.any():
-            s_ground[ground] = first_contact(lambda q: q[..., 2] - r, path.subset(ground))
+            s_ground[ground] = _ground_contact(path.subset(ground), r)
         if net.any():
             s_net[net] = first_contact(lambda q: net_gap(q, r), path.subset(net))
         s = np.fmin(s_ground, s_net)
@@ -201,6 +225,9 @@ class BallFlight:
             )
         # Finish the substep with the new state.
         pe, ve = rk4_step(pc, va, wa, h - tau, self.params)
+        # A resting ball stays on the court rather than sinking by g h^2 / 2 each substep.
+        pe[resting, 2] = np.maximum(pe[resting, 2], r)
+        ve[resting, 2] = np.maximum(ve[resting, 2], 0.0)
         p1, v1, w1 = p1.copy(), v1.copy(), w0.copy()
         p1[sel], v1[sel], w1[sel] = pe, ve, wa
         report = ~resting & (np.einsum("ij,ij->i", va - vc, va - vc) > 0.0)
