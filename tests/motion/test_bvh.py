@@ -92,3 +92,41 @@ def test_bvh_without_legs_is_a_user_error(tmp_path):
         import_bvh(tmp_path / "x.bvh")
     with pytest.raises(UserError, match="not found"):
         import_bvh(tmp_path / "nothing.bvh")
+
+
+CMU_NAMES = {
+    "root": "Hips", "chest": "Spine", "neck": "Neck", "right_hip": "RightUpLeg", "right_knee": "RightLeg",
+    "right_ankle": "RightFoot", "right_shoulder": "RightArm", "right_elbow": "RightForeArm", "right_wrist": "RightHand",
+    "left_hip": "LeftUpLeg", "left_knee": "LeftLeg", "left_ankle": "LeftFoot", "left_shoulder": "LeftArm",
+    "left_elbow": "LeftForeArm", "left_wrist": "LeftHand",
+}
+
+
+def test_real_mocap_in_an_i_pose_bvh_matches_the_direct_import(tmp_path):
+    """DeepMimic's walk (I-pose rest, its own bone lengths) written as a CMU-named, y-up BVH in
+    centimetres must retarget to the same motion as the direct DeepMimic path."""
+    pytest.importorskip("pybullet_data")
+    from scipy.spatial.transform import Rotation
+
+    from tennislab.motion import deepmimic as dm
+    from tennislab.motion.bvh import BVH_TO_OURS, BvhFile, _depth_first
+    from tennislab.motion.retarget import retarget
+
+    skeleton, axes = dm.load_skeleton(dm.motions_dir().parent.parent / "humanoid" / "humanoid.urdf")
+    frames, _ = dm._parse_frames(dm.motions_dir() / "humanoid3d_walk.txt")
+    root, rot = dm._poses(frames, skeleton, axes)
+    listed = _depth_first(skeleton.parents)
+    quat_bvh = np.concatenate([rot[..., :1], rot[..., 1:] @ BVH_TO_OURS], axis=-1)[:, listed]
+    angles = Rotation.from_quat(quat_bvh.reshape(-1, 4)[:, [1, 2, 3, 0]]).as_euler("ZYX", degrees=True)
+    bvh = BvhFile(
+        names=[CMU_NAMES[skeleton.names[j]] for j in listed],
+        parents=[-1] + [listed.index(skeleton.parents[j]) for j in listed[1:]],
+        offsets=100.0 * skeleton.offsets[listed] @ BVH_TO_OURS,
+        channels=[["Xposition", "Yposition", "Zposition", "Zrotation", "Yrotation", "Xrotation"]] + [["Zrotation", "Yrotation", "Xrotation"]] * (len(listed) - 1),
+        frame_time=1.0 / 30.0,
+        motion=np.concatenate([100.0 * root @ BVH_TO_OURS, angles.reshape(len(root), -1)], axis=1),
+    )
+    (tmp_path / "walk.bvh").write_text(format_bvh(bvh))
+    via_bvh = import_bvh(tmp_path / "walk.bvh", start_xy=(0.0, -12.0))
+    direct = retarget(skeleton, root, rot, dm.JOINT_MAP, 30.0, spine_chains=dm.SPINE_CHAINS, start_xy=(0.0, -12.0))
+    assert np.abs(via_bvh.joint_positions() - direct.joint_positions()).max() < 1e-6
