@@ -20,6 +20,7 @@ into the actuators' frames (force: world frame; torque: the pelvis's local frame
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import mujoco
 import numpy as np
@@ -72,6 +73,9 @@ class HumanoidConfig:
     """dominant elbow ranges, same frame; a full turn means unlimited"""
     racket_sensors: bool = True
     """head centre, normal, shaft axis, linear and angular velocity as sensors (RACKET_SENSORS)"""
+    torque_limit_rad: Optional[float] = None
+    """clamp each PD torque to kp times this angle (a tracking error beyond it adds no torque);
+    None: unlimited, as in facts.md"""
     armature: float = 0.02
     gain_scale: float = 1.0
     """multiplies every kp and kd of facts.md"""
@@ -219,6 +223,9 @@ def build_spec(cfg: HumanoidConfig = HumanoidConfig(), prefix: str = "") -> mujo
         for a, axis in enumerate(HINGE_AXES):
             act = spec.add_actuator(name=f"{prefix}{name}_{axis}", target=f"{prefix}{name}_{axis}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
             act.set_to_position(kp=kp[3 * (j - 1) + a])
+            if cfg.torque_limit_rad is not None:
+                act.forcelimited = 1
+                act.forcerange = [-kp[3 * (j - 1) + a] * cfg.torque_limit_rad, kp[3 * (j - 1) + a] * cfg.torque_limit_rad]
     if cfg.residual_root_force:
         for k, rname in enumerate(RESIDUAL_NAMES):
             gear = [0.0] * 6

@@ -296,3 +296,15 @@ def test_racket_sensors_report_the_head_every_physics_step_in_rollout():
     assert np.abs(linvel).max() > 1.0
     np.testing.assert_allclose(central[10:], linvel[11:-1], atol=0.1 * np.abs(linvel).max())
     assert HumanoidLayout.from_model(build_model(HumanoidConfig(racket_sensors=False))).racket_sensor_adr == {}
+
+
+def test_torque_limit_clamps_pd_torque_to_kp_times_the_angle():
+    model = build_model(HumanoidConfig(torque_limit_rad=0.5))
+    layout = HumanoidLayout.from_model(model)
+    kp, _ = pd_gains(HumanoidConfig())
+    d = mujoco.MjData(model)
+    d.ctrl[layout.pd_actuator_ids] = 2.0  # 2 rad from the rest pose on every hinge
+    mujoco.mj_forward(model, d)
+    np.testing.assert_allclose(d.actuator_force[layout.pd_actuator_ids], 0.5 * kp)
+    unlimited = build_model(HumanoidConfig())
+    assert not unlimited.actuator_forcelimited[layout.pd_actuator_ids].any()
