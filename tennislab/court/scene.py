@@ -67,11 +67,11 @@ def _rgb(r: int, g: int, b: int) -> RGB:
 
 SURFACES: dict[str, SurfaceStyle] = {
     # Vienna (Erste Bank Open): dark blue court, light blue surround.
-    "hard": SurfaceStyle(_rgb(79, 111, 146), _rgb(118, 152, 184), _rgb(235, 238, 240), _rgb(20, 110, 200), _rgb(45, 30, 35), 0.0),
+    "hard": SurfaceStyle(_rgb(79, 111, 146), _rgb(118, 152, 184), _rgb(235, 238, 240), _rgb(12, 159, 246), _rgb(76, 15, 29), 0.0),
     # Paris (Rolex Paris Masters): teal court, grey surround, dark green boards.
-    "indoor": SurfaceStyle(_rgb(90, 122, 114), _rgb(84, 84, 90), _rgb(235, 238, 240), _rgb(12, 45, 34), _rgb(28, 22, 25), 0.0),
+    "indoor": SurfaceStyle(_rgb(90, 122, 114), _rgb(84, 84, 90), _rgb(235, 238, 240), _rgb(9, 35, 26), _rgb(23, 16, 18), 0.0),
     # Rome (Foro Italico): terracotta inside and out, off-white lines, dark boards.
-    "clay": SurfaceStyle(_rgb(178, 95, 64), _rgb(170, 88, 55), _rgb(228, 214, 200), _rgb(25, 15, 16), _rgb(28, 24, 30), 0.08),
+    "clay": SurfaceStyle(_rgb(178, 95, 64), _rgb(170, 88, 55), _rgb(228, 214, 200), _rgb(22, 13, 14), _rgb(20, 19, 27), 0.08),
     # Grass (no clip here; typical grass-court broadcast colours).
     "grass": SurfaceStyle(_rgb(96, 142, 62), _rgb(86, 128, 56), _rgb(238, 240, 236), _rgb(20, 62, 36), _rgb(30, 34, 30), 0.08),
 }
@@ -106,7 +106,7 @@ def add_court(spec: mujoco.MjSpec, surface: str = "hard") -> None:
                 [DOUBLES_HALF_WIDTH, BASELINE_Y, LAYER_HALF_THICKNESS], style.court, material=court_mat)
     _add_lines(world, style)
     _add_net(spec)
-    _add_boards(world, style)
+    _add_boards(spec, style)
 
 
 def add_ball_marker(spec: mujoco.MjSpec, name: str = "ball", radius: float = BALL_RADIUS,
@@ -121,9 +121,20 @@ def add_ball_marker(spec: mujoco.MjSpec, name: str = "ball", radius: float = BAL
     return body
 
 
-def _add_lights(spec: mujoco.MjSpec) -> None:
+def _sun() -> tuple[np.ndarray, float]:
+    """The sun's unit direction and its diffuse strength: ambient + diffuse * cos = 1 on the ground."""
     sun = np.asarray(SUN_DIRECTION) / np.linalg.norm(SUN_DIRECTION)
-    diffuse = (1.0 - AMBIENT) / -sun[2]   # so that ambient + diffuse * cos = 1 on the ground
+    return sun, (1.0 - AMBIENT) / -sun[2]
+
+
+def _brightness(normal: tuple[float, float, float]) -> float:
+    """How bright a surface facing `normal` renders, relative to the ground."""
+    sun, diffuse = _sun()
+    return AMBIENT + diffuse * max(0.0, -float(np.dot(sun, normal)))
+
+
+def _add_lights(spec: mujoco.MjSpec) -> None:
+    sun, diffuse = _sun()
     spec.visual.headlight.ambient = [AMBIENT] * 3
     spec.visual.headlight.diffuse = [0.0] * 3
     spec.visual.headlight.specular = [0.0] * 3
@@ -231,14 +242,23 @@ def _add_net(spec: mujoco.MjSpec) -> None:
         )
 
 
-def _add_boards(world: mujoco.MjsBody, style: SurfaceStyle) -> None:
-    """Advertising boards around the run-off; the crowd beyond them is the skybox."""
+def _add_boards(spec: mujoco.MjSpec, style: SurfaceStyle) -> None:
+    """Advertising boards around the run-off; the crowd beyond them is the skybox.
+
+    The boards are lit (LED) panels: they emit what the sun does not give the far boards' face,
+    so that face renders at the colour measured on real frames.
+    """
+    spec.add_material(name="court_boards", rgba=[*style.boards, 1.0], specular=0.0, shininess=0.0,
+                      emission=1.0 - _brightness((0.0, -1.0, 0.0)))
     x_edge, y_edge = ARENA_HALF_SIZE
     half_h = BOARD_HEIGHT / 2
+    world = spec.worldbody
     for sy, tag in ((1, "far"), (-1, "near")):
-        _visual_box(world, f"court_board_{tag}", [0, sy * (y_edge + 0.1), half_h], [x_edge + 0.2, 0.1, half_h], style.boards)
+        _visual_box(world, f"court_board_{tag}", [0, sy * (y_edge + 0.1), half_h], [x_edge + 0.2, 0.1, half_h],
+                    style.boards, material="court_boards")
     for sx, tag in ((-1, "left"), (1, "right")):
-        _visual_box(world, f"court_board_{tag}", [sx * (x_edge + 0.1), 0, half_h], [0.1, y_edge + 0.2, half_h], style.boards)
+        _visual_box(world, f"court_board_{tag}", [sx * (x_edge + 0.1), 0, half_h], [0.1, y_edge + 0.2, half_h],
+                    style.boards, material="court_boards")
 
 
 def court_model(surface: str = "hard", ball: bool = True) -> mujoco.MjModel:
