@@ -1,0 +1,323 @@
+"""From a planned point to a MotionClip: key poses, footwork, pelvis path, legs, contacts.
+
+`build_point` turns a PointPlan into key-pose requests (for the batched solver) and, once they
+are solved, `finish_point` lays out the feet and pelvis and interpolates the upper body, giving
+per-frame pelvis, hinge angles and the frames where the free hand should hold the racket.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+import numpy as np
+
+from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, ankle_height, rest_positions
+from tennislab.motion.generator import footwork
+from tennislab.motion.generator.footwork import Plant
+from tennislab.motion.generator.plan import FPS, PointPlan, Shot
+from tennislab.motion.generator.poses import TEMPLATES, RacketPoints, contact_key, template_angles
+from tennislab.motion.generator.styles import Style
+
+SPLIT_LANDING_S = 0.133
+"""split-step landing after the opponent's contact (facts.md)"""
+
+
+@dataclasses.dataclass
+class Key:
+    """One upper-body key pose of a point, before and after solving."""
+
+    time: float
+    template: str
+    hold: bool
+    """zero velocity here (a turning point of the swing); else the swing passes through"""
+    root: np.ndarray
+    contact: Optional[np.ndarray] = None
+    normal: Optional[np.ndarray] = None
+    root_free: bool = False
+    pelvis: Optional[np.ndarray] = None
+    angles: Optional[np.ndarray] = None
+    shot: Optional[int] = None
+    """index of the shot whose contact this key is"""
+
+
+def _face_normal(stroke: str, rng: np.random.Generator) -> np.ndarray:
+    """Wanted racket-face normal at contact: toward the far court, closed for topspin, open for slices."""
+    aim = rng.uniform(-0.25, 0.25)
+    tilt = {"forehand": -0.12, "backhand": -0.1, "slice": 0.4, "serve": -0.05}[stroke] + rng.uniform(-0.08, 0.08)
+    n = np.array([np.sin(aim), np.cos(aim), tilt])
+    return n / np.linalg.norm(n)
+
+
+class PointBuilder:
+    """Keys, feet and pelvis of one point for one style (right-handed frame)."""
+
+    def __init__(self, style: Style, plan: PointPlan, rng: np.random.Generator, offsets: np.ndarray):
+        self.style = style
+        self.plan = plan
+        self.rng = rng
+        self.offsets = offsets
+        rest = rest_positions(style.shape)
+        self.scale = style.shape.height_m / 1.85
+        self.rest_z = float(rest[0, 2])
+        self.ready_z = self.rest_z - 0.09 * self.scale
+        self.ankle_z = ankle_height(style.shape)
+        # Highest pelvis over a stance ~0.5 m wide with the knees still bent (legs at 92% of reach).
+        hip_drop = -offsets[JOINT_INDEX["R_Hip"], 2]
+        legs = 0.92 * footwork.leg_length(offsets, "R")
+        self.stance_z_max = self.ankle_z + hip_drop + float(np.sqrt(legs**2 - (0.25 * self.scale) ** 2))
+        self.keys: list[Key] = []
+        self._make_keys()
+
+    # ---- keys -------------------------------------------------------------------------------
+    def _template(self, stroke: str, phase: str) -> str:
+        if stroke == "backhand":
+            return f"backhand{1 if self.style.backhand == 'one' else 2}_{phase}"
+        return f"{stroke}_{phase}"
+
+    def _make_keys(self) -> None:
+        plan, rng = self.plan, self.rng
+        start_root = np.array([plan.recovery_xy[0], plan.recovery_xy[1], self.ready_z])
+        first = plan.shots[0]
+        self.keys.append(Key(0.0, "serve_stance" if first.stroke == "serve" else "ready", True, start_root))
+        for i, shot in enumerate(plan.shots):
+            tc = shot.contact_frame / FPS
+            tau = shot.tempo
+            root = np.array([shot.root_guess[0], shot.root_guess[1], self.stance_z_max - 0.05 * self.scale])
+            if shot.stroke == "serve":
+                root[2] = self.rest_z + 0.05
+                timeline = [(-1.35, "stance", True), (-0.5, "trophy", True), (-0.14, "drop", False)]
+                after = [(0.4, "follow", True)]
+            else:
+                t_ready = shot.prev_opponent_frame / FPS + SPLIT_LANDING_S
+                self.keys.append(Key(t_ready, "ready", True, root))
+                timeline = [(-0.3 * tau, "back", True)]
+                after = [(0.3 * tau, "follow", True)]
+            for dt, phase, hold in timeline:
+                self.keys.append(Key(tc + dt, self._template(shot.stroke, phase), hold, root))
+            self.keys.append(
+                Key(tc, self._template(shot.stroke, "contact"), False, root, contact=shot.contact,
+                    normal=_face_normal(shot.stroke, rng), root_free=True, shot=i)
+            )
+            for dt, phase, hold in after:
+                self.keys.append(Key(tc + dt, self._template(shot.stroke, phase), hold, root))
+        last = self.keys[-1].time
+        self.keys.append(Key(last + 0.6, "ready", True, start_root))
+        self.keys.sort(key=lambda k: k.time)
+        for key in self.keys:
+            key.pelvis, key.angles = self._jittered_template(key.template)
+
+    def _jittered_template(self, name: str) -> tuple[np.ndarray, np.ndarray]:
+        """Template angles with a few degrees of noise on every hinge the template bends."""
+        pelvis, angles = template_angles(name)
+        angles = angles + np.radians(4.0) * self.rng.standard_normal(angles.shape) * (np.abs(angles) > 0)
+        return pelvis + np.radians([6.0, 3.0, 2.0]) * self.rng.standard_normal(3), angles
+
+    def contact_requests(self, racket: RacketPoints) -> list[tuple]:
+        """KeyBatch rows (see poses.KeyBatch field order) for this point's contact keys."""
+        rows = []
+        for key in self.keys:
+            if key.shot is None:
+                continue
+            free = TEMPLATES[key.template].free_hand
+            z_max = self.rest_z + 0.2 * self.scale if key.template == "serve_contact" else self.stance_z_max
+            rows.append((
+                key.root, key.pelvis, key.angles, key.contact, 1.0, key.normal, 1.0,
+                racket.upper_grip if free == "handle" else racket.throat, float(free is not None), True, z_max,
+            ))
+        return rows
+
+    def accept(self, roots: np.ndarray, pelvis: np.ndarray, angles: np.ndarray) -> None:
+        """Take the solved contact keys (in contact_requests order)."""
+        for key, r, p, a in zip((k for k in self.keys if k.shot is not None), roots, pelvis, angles):
+            key.root, key.pelvis, key.angles = r, p, a
+
+    # ---- motion -----------------------------------------------------------------------------
+    def upper_body(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pelvis (T, 3) and hinge angles (T, 24, 3) by cubic Hermite between the keys."""
+        times = np.array([k.time for k in self.keys])
+        values = np.stack([np.concatenate([k.pelvis, k.angles.reshape(-1)]) for k in self.keys])
+        hold = np.array([k.hold for k in self.keys])
+        tangents = np.zeros_like(values)
+        inner = np.arange(1, len(times) - 1)
+        # Fritsch-Carlson-like: as fast as possible through a passing key without overshooting it.
+        before = (values[inner] - values[inner - 1]) / (times[inner] - times[inner - 1])[:, None]
+        after = (values[inner + 1] - values[inner]) / (times[inner + 1] - times[inner])[:, None]
+        fastest = np.where(before * after > 0, np.sign(before) * np.minimum(np.abs(before), np.abs(after)) * SWING_GAIN, 0.0)
+        tangents[inner] = np.where(hold[inner, None], 0.0, fastest)
+        idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+        h = (times[idx + 1] - times[idx])[:, None]
+        s = np.clip((t[:, None] - times[idx, None]) / h, 0.0, 1.0)
+        h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
+        out = h00 * values[idx] + h10 * h * tangents[idx] + h01 * values[idx + 1] + h11 * h * tangents[idx + 1]
+        return out[:, :3], out[:, 3:].reshape(len(t), NUM_JOINTS, 3)
+
+    def free_hand_schedule(self, t: np.ndarray, racket: RacketPoints) -> tuple[np.ndarray, np.ndarray]:
+        """Frames where the free hand holds the racket (between two keys that both hold it) and
+        the racket point it holds there (sliding from throat to handle between such keys)."""
+        times = np.array([k.time for k in self.keys])
+        points = {"throat": racket.throat, "handle": racket.upper_grip}
+        spec = [TEMPLATES[k.template].free_hand for k in self.keys]
+        idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
+        both = np.array([spec[i] is not None and spec[i + 1] is not None for i in range(len(times) - 1)])
+        held = both[idx] | ((t <= times[0]) & (spec[0] is not None))
+        a = np.stack([points.get(spec[i], racket.throat) for i in idx])
+        b = np.stack([points.get(spec[i + 1], racket.throat) for i in idx])
+        s = np.clip((t - times[idx]) / (times[idx + 1] - times[idx]), 0.0, 1.0)[:, None]
+        return held, a + (b - a) * s
+
+    # ---- feet and pelvis --------------------------------------------------------------------
+    def _stance(self, stroke: str, centre: np.ndarray) -> list[tuple[np.ndarray, float]]:
+        """Feet (xy, toe heading) around the pelvis position `centre` (xy) for a stroke."""
+        rng, s = self.rng, self.scale
+        w = rng.uniform(0.36, 0.48) * s
+        if stroke == "forehand" and rng.random() < 0.8:  # open stance (~80% of pro forehands)
+            left, right = (centre + [-w, -0.02 * s], 0.3), (centre + [w, -0.12 * s], -0.45)
+        elif stroke == "forehand":  # neutral: the free-side foot steps toward the net
+            left, right = (centre + [-0.12 * s, 0.3 * s], -0.5), (centre + [0.22 * s, -0.28 * s], -1.3)
+        elif stroke == "backhand" and self.style.backhand == "two" and rng.random() < 0.35:  # open 2H
+            left, right = (centre + [-w, -0.12 * s], 0.45), (centre + [w, -0.02 * s], -0.3)
+        else:  # neutral / closed backhand: the racket-side foot steps across
+            left, right = (centre + [0.22 * s, -0.3 * s], 1.2), (centre + [-0.12 * s, 0.32 * s], 0.6)
+        return [(np.asarray(left[0], float), left[1]), (np.asarray(right[0], float), right[1])]
+
+    def _within_reach(self, feet: list[tuple[np.ndarray, float]], root: np.ndarray) -> list[tuple[np.ndarray, float]]:
+        """Pull stance feet toward the pelvis until both legs reach them from pelvis height root[2],
+        with room for the pelvis to turn (the hips swing ~0.1 m around the root)."""
+        hip_drop = -self.offsets[JOINT_INDEX["R_Hip"], 2]
+        legs = footwork.LEG_REACH * 0.95 * footwork.leg_length(self.offsets, "R")
+        height = root[2] - hip_drop - self.ankle_z
+        allowed = max(np.sqrt(max(legs**2 - height**2, 0.0)) - 0.12, 0.08)
+        out = []
+        for xy, yaw in feet:
+            d = xy - root[:2]
+            dist = np.linalg.norm(d)
+            out.append((root[:2] + d * min(1.0, allowed / max(dist, 1e-9)), yaw))
+        return out
+
+    def _ready_feet(self, centre: np.ndarray, width: float) -> list[tuple[np.ndarray, float]]:
+        return [(centre + [-width, -0.03], 0.18), (centre + [width, -0.03], -0.18)]
+
+    def lower_body_plan(self) -> tuple[list[Plant], tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
+        """Footsteps, pelvis xy keys (times, (K, 2)) and pelvis height keys (times, (K,))."""
+        plan, rng, s = self.plan, self.rng, self.scale
+        contact_keys = {k.shot: k for k in self.keys if k.shot is not None}
+        plants: list[dict] = []
+        current = [-1, -1]
+
+        def put(foot: int, lift: float, land: float, xy: np.ndarray, yaw: float) -> None:
+            if current[foot] >= 0:
+                prev = plants[current[foot]]
+                lift = max(lift, prev["land"] + 0.05)
+                land = max(land, lift + 0.08)
+                prev["lift"] = lift
+            plants.append({"foot": foot, "land": land, "lift": np.inf, "xy": np.asarray(xy, float), "yaw": yaw})
+            current[foot] = len(plants) - 1
+
+        def feet_now() -> list[tuple[np.ndarray, float]]:
+            return [(plants[current[f]]["xy"], plants[current[f]]["yaw"]) for f in (0, 1)]
+
+        def walk(target: list[tuple[np.ndarray, float]], t0: float, t1: float, first: int, stride: float) -> None:
+            """Alternating steps from the current feet to `target` between t0 and t1 (last landing)."""
+            start = feet_now()
+            dist = max(np.linalg.norm(target[f][0] - start[f][0]) for f in (0, 1))
+            if dist < 0.04:
+                return
+            n = max(2, int(np.ceil(dist / stride)))
+            n = min(n, max(2, int((t1 - t0) / 0.1)))
+            h = (t1 - t0) / (n + 0.5)
+            swing = float(np.clip(1.4 * h, 0.12, 0.34))
+            h = (t1 - t0 - swing) / max(n - 1, 1)
+            feet = [first if i % 2 == 0 else 1 - first for i in range(n)]
+            counts = [feet.count(0), feet.count(1)]
+            done = [0, 0]
+            travel = target[0][0] + target[1][0] - start[0][0] - start[1][0]
+            heading = np.arctan2(-travel[0], travel[1]) if np.linalg.norm(travel) > 0.1 else 0.0
+            run = dist > 1.6
+            for i, foot in enumerate(feet):
+                done[foot] += 1
+                lift = t0 + i * h
+                u = done[foot] / counts[foot]
+                u = u**3 * (10 - 15 * u + 6 * u**2) if u < 1 else 1.0
+                xy = start[foot][0] + u * (target[foot][0] - start[foot][0])
+                yaw = target[foot][1] if u >= 1 else (0.6 * heading if run else start[foot][1])
+                put(foot, lift, lift + swing, xy, yaw)
+
+        xy_keys: list[tuple[float, np.ndarray]] = []
+        z_keys: list[tuple[float, float]] = []
+        first = plan.shots[0]
+        if first.stroke == "serve":
+            key = contact_keys[0]
+            stance_centre = key.root[:2] - np.array([0.1, 0.45]) * s
+            feet0 = [(stance_centre + [0.1 * s, 0.28 * s], -0.8), (stance_centre + [-0.06 * s, -0.3 * s], -1.45)]
+            start_xy = stance_centre
+        else:
+            start_xy = plan.recovery_xy.copy()
+            feet0 = self._ready_feet(start_xy, 0.28 * s)
+        for f in (0, 1):
+            put(f, -1.0, -1.0, *feet0[f])
+        xy_keys.append((0.0, start_xy))
+        z_keys.append((0.0, self.ready_z + (0.04 if first.stroke == "serve" else 0.0)))
+        here = start_xy
+        for i, shot in enumerate(plan.shots):
+            key = contact_keys[i]
+            tc, tau = shot.contact_frame / FPS, shot.tempo
+            hit = key.root[:2]
+            if shot.stroke == "serve":
+                stance_centre = xy_keys[0][1]
+                xy_keys += [(tc - 0.5, stance_centre), (tc - 0.22, stance_centre + 0.25 * (hit - stance_centre)), (tc, hit)]
+                z_keys += [(tc - 1.35, self.ready_z + 0.04), (tc - 0.5, self.rest_z - 0.17 * s), (tc, float(key.root[2]))]
+                # The serve's jump: both feet leave before contact; the front foot lands in the court first.
+                put(0, tc - 0.22, tc + 0.22, stance_centre + [0.25 * s, 0.75 * s], -0.35)
+                put(1, tc - 0.2, tc + 0.45, stance_centre + [0.6 * s, 0.85 * s], -0.7)
+                after_hit = tc + 0.45
+                landing = stance_centre + [0.4 * s, 0.75 * s]
+                xy_keys.append((after_hit, landing))
+                z_keys.append((tc + 0.3, self.ready_z - 0.06 * s))
+                here = landing
+            else:
+                t_split = shot.prev_opponent_frame / FPS + SPLIT_LANDING_S
+                width = rng.uniform(0.34, 0.42) * s
+                split_feet = self._ready_feet(here, width)
+                for f in (0, 1):
+                    put(f, t_split - 0.2, t_split - 0.005 * f, *split_feet[f])
+                xy_keys.append((t_split, here))
+                z_keys += [(t_split - 0.1, self.ready_z + 0.05 * s), (t_split + 0.07, self.ready_z - 0.06 * s)]
+                t_setup = tc - rng.uniform(0.28, 0.36) * tau
+                stance = self._within_reach(self._stance(shot.stroke, hit), key.root)
+                moving_right = hit[0] > here[0]
+                first_foot = 1 if moving_right else 0
+                steps_needed = max(np.linalg.norm(stance[f][0] - split_feet[f][0]) for f in (0, 1))
+                stride = rng.uniform(0.55, 0.75) * s if steps_needed < 1.6 else rng.uniform(0.9, 1.2) * s
+                # the racket-side (right) foot plants last in both stances; choose the first foot to match
+                n_guess = max(2, int(np.ceil(steps_needed / stride)))
+                if (n_guess % 2 == 1) != (first_foot == 1):
+                    first_foot = 1 - first_foot
+                walk(stance, t_split + 0.04, t_setup, first_foot, stride)
+                t_hold = tc + 0.3 * tau
+                xy_keys += [(t_setup, hit), (t_hold, hit)]
+                z_keys += [(t_setup, float(key.root[2])), (t_hold, float(key.root[2]))]
+                after_hit = t_hold
+                here = hit
+            # recovery toward the waiting position, finished before the next split step's hop
+            nxt = plan.shots[i + 1] if i + 1 < len(plan.shots) else None
+            t_end = (nxt.prev_opponent_frame / FPS + SPLIT_LANDING_S - 0.28) if nxt else after_hit + 1.3
+            t_end = min(t_end, plan.num_frames / FPS - 0.05)
+            if t_end - after_hit > 0.35:
+                target = plan.recovery_xy
+                ready = self._ready_feet(target, 0.3 * s)
+                walk(ready, after_hit + 0.05, t_end, 1 if target[0] > here[0] else 0, rng.uniform(0.55, 0.7) * s)
+                xy_keys.append((t_end, target))
+                z_keys.append((t_end, self.ready_z))
+                here = target
+        xy_keys.append((plan.num_frames / FPS + 1.0, here))
+        z_keys.append((plan.num_frames / FPS + 1.0, self.ready_z))
+        out = [Plant(p["foot"], p["land"], p["lift"], tuple(p["xy"]), p["yaw"]) for p in plants]
+        xt = np.array([k[0] for k in xy_keys])
+        zt = np.array([k[0] for k in z_keys])
+        return out, (xt, np.stack([k[1] for k in xy_keys])), (zt, np.array([k[1] for k in z_keys]))
+
+
+SWING_GAIN = 3.0
+"""tangent at a passing key (contact) as a multiple of the slower neighbouring secant; 3 is the
+most a cubic segment starting from rest takes without overshooting"""
