@@ -23,11 +23,13 @@ Leaf = tuple[str, str]
 Group = tuple[str, dict[str, Leaf]]
 COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
+    "calibrate": ("tennislab.video.camera_track:run", "broadcast video -> per-frame court camera (camera.json), replays and cut-aways as null"),
     "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
     "ball": ("tennislab.physics.cli:ball", "simulate one ball: flight with drag and Magnus, bounces, net"),
     "court": ("tennislab.viz.commands:court", "render the empty court of a surface preset (PNG, or an orbiting MP4)"),
     "motion": ("motion data: generate, import, render, stats", {
+        "generate": ("tennislab.motion.generator.library:run", "generate a seeded tennis motion dataset of one player style (rh1, rh2, lh2)"),
         "import": ("tennislab.motion.commands:import_motion", "retarget mocap (BVH files, the DeepMimic clips in pybullet) onto our skeleton as a dataset"),
         "export": ("tennislab.motion.commands:export_motion", "write a clip as BVH (opens in Blender)"),
         "render": ("tennislab.motion.commands:render", "MP4 of the humanoid playing a clip kinematically on the court"),
