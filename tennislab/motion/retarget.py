@@ -18,7 +18,7 @@ import numpy as np
 import torch
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
-from tennislab.humanoid.skeleton import FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, joint_offsets
+from tennislab.humanoid.skeleton import FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, joint_offsets, rest_positions_from_offsets
 from tennislab.kinematics.rotations import (
     axis_angle_to_quat,
     quat_apply,
@@ -134,7 +134,7 @@ def retarget(
             raise ValueError(f"joint_map needs a source joint for {required}")
     src_rest = _rest_world_positions(np.asarray(skeleton.offsets, dtype=np.float64), skeleton.parents)
     our_offsets = joint_offsets(shape)
-    our_rest = _rest_world_positions(our_offsets, PARENTS)
+    our_rest = rest_positions_from_offsets(our_offsets)
     q_src = quat_normalize(torch.as_tensor(rotations, dtype=torch.float64))
     t = q_src.shape[0]
     offsets_src = torch.as_tensor(skeleton.offsets, dtype=torch.float64)

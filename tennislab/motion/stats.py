@@ -10,7 +10,6 @@ import dataclasses
 from collections import Counter
 from typing import Iterable
 
-import numpy as np
 
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import shot_counts, style_code

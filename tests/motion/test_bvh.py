@@ -6,7 +6,6 @@ import pytest
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
 from tennislab.motion.bvh import clip_to_bvh, export_bvh, format_bvh, import_bvh, parse_bvh
-from tennislab.motion.clip import MotionClip
 
 
 def _same_rotations(a: np.ndarray, b: np.ndarray) -> float:
