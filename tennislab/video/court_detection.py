@@ -1,9 +1,9 @@
 """Court detection in one frame, after Farin et al. (2003/2004).
 
-1. White-line pixels: bright, thin structures. A pixel is a line pixel when it is brighter by a
+1. White-line pixels: bright, thin structures. A pixel is a line pixel when it is whiter by a
    margin than both pixels `tau` away horizontally, or both vertically (a line thinner than 2 tau
-   passes, a bright wall or shirt does not), it is not strongly coloured, and its local structure
-   is line-like (the structure tensor has one dominant direction), which removes text and texture.
+   passes, a bright wall or shirt does not), and its local structure is line-like (the structure
+   tensor has one dominant direction), which removes text and texture.
 2. Hough lines on that mask, merged into distinct lines and refitted to their pixels, split into
    roughly horizontal (baselines, service lines) and the other (side and centre lines).
 3. Model search: every ordered pair of horizontal image lines against every ordered pair of
@@ -31,12 +31,10 @@ class CourtDetectionConfig:
 
     line_offset_px: float = 8.0
     """tau: how far (px) either side the surround is sampled; a bit more than the widest line"""
-    min_contrast: float = 18.0
-    """how much brighter (grey levels) than both sides a line pixel must be"""
-    min_luminance: float = 90.0
-    """line pixels are at least this bright"""
-    max_chroma: float = 80.0
-    """max - min of R, G, B above which a pixel is too coloured to be paint"""
+    min_contrast: float = 20.0
+    """how much whiter (grey levels of min(R, G, B)) than both sides a line pixel must be"""
+    min_whiteness: float = 80.0
+    """line pixels have all of R, G, B at least this high"""
     min_coherence: float = 0.5
     """structure-tensor coherence (0 isotropic .. 1 one direction) a line pixel needs"""
     hough_min_length_px: float = 60.0
@@ -75,21 +73,23 @@ class CourtFit:
 
 
 def white_line_mask(image: np.ndarray, config: CourtDetectionConfig) -> np.ndarray:
-    """Boolean (H, W) mask of court-line candidate pixels in an RGB uint8 image."""
+    """Boolean (H, W) mask of court-line candidate pixels in an RGB uint8 image.
+
+    The test runs on whiteness, the smallest of R, G and B: paint raises all three channels, while
+    a coloured surface (clay, a green or blue court, a red shirt) is low in at least one, so a faint
+    line on clay still stands out and a bright coloured stripe does not."""
     scale = image.shape[0] / 1080.0
-    rgb = image.astype(np.int32)
-    lum = (rgb[..., 0] * 77 + rgb[..., 1] * 150 + rgb[..., 2] * 29) >> 8
+    white = image.min(axis=-1).astype(np.int16)
     tau = max(2, int(round(config.line_offset_px * scale)))
     c = config.min_contrast
-    pad = np.pad(lum, tau, mode="edge")
-    h, w = lum.shape
+    pad = np.pad(white, tau, mode="edge")
+    h, w = white.shape
     left, right = pad[tau:tau + h, :w], pad[tau:tau + h, 2 * tau:]
     up, down = pad[:h, tau:tau + w], pad[2 * tau:, tau:tau + w]
-    thin = ((lum - left > c) & (lum - right > c)) | ((lum - up > c) & (lum - down > c))
-    chroma = rgb.max(axis=-1) - rgb.min(axis=-1)
-    mask = thin & (lum >= config.min_luminance) & (chroma <= config.max_chroma)
+    thin = ((white - left > c) & (white - right > c)) | ((white - up > c) & (white - down > c))
+    mask = thin & (white >= config.min_whiteness)
     if config.min_coherence > 0:
-        mask &= _coherence(lum.astype(np.float32), scale) >= config.min_coherence
+        mask &= _coherence(white.astype(np.float32), scale) >= config.min_coherence
     return mask
 
 
