@@ -31,6 +31,13 @@ from tennislab.humanoid.segments import BODY_CONAFFINITY, BODY_CONTYPE, body_pri
 from tennislab.humanoid.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, joint_offsets, rest_positions
 from tennislab.motion.clip import Backhand, Handedness
 
+# Element names (each prefixed by build_spec's `prefix`): bodies are JOINT_NAMES, hinges and their
+# PD actuators f"{joint}_{axis}", residual actuators RESIDUAL_NAMES.
+ROOT_JOINT = "root"
+RACKET_BODY = "racket"
+RACKET_HEAD = "racket_head"
+"""the head's geom and its site (origin the head centre, x the shaft, z the face normal)"""
+RACKET_SECOND_GRIP = "racket_second_grip"
 HINGE_AXES = ("x", "y", "z")
 NUM_HINGES = 3 * (NUM_JOINTS - 1)
 RESIDUAL_NAMES = ("residual_fx", "residual_fy", "residual_fz", "residual_tx", "residual_ty", "residual_tz")
@@ -152,24 +159,24 @@ def _add_racket(wrist: mujoco.MjsBody, cfg: HumanoidConfig, prefix: str) -> None
     frame = racket_frame_in_wrist(rk, cfg.handedness, cfg.grip, cfg.shape)
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, frame.rotation.reshape(-1))
-    body = wrist.add_body(name=prefix + "racket", pos=frame.grip, quat=quat)
+    body = wrist.add_body(name=prefix + RACKET_BODY, pos=frame.grip, quat=quat)
     head_mass = rk.head_mass_fraction() * rk.mass_kg
     butt = -rk.grip_from_butt_m
     body.add_geom(name=prefix + "racket_handle", type=mujoco.mjtGeom.mjGEOM_CYLINDER, fromto=[butt, 0, 0, butt + rk.handle_length_m, 0, 0], size=[rk.handle_radius_m, 0, 0], mass=rk.mass_kg - head_mass, contype=0, conaffinity=0, rgba=[0.15, 0.15, 0.15, 1])
     head = frame.head_centre_in_racket()
     # A cylinder's axis is its local z: the racket frame's z is the face normal.
-    body.add_geom(name=prefix + "racket_head", type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=head, size=[rk.head_radius_m, 0.5 * rk.head_thickness_m, 0], mass=head_mass, contype=0, conaffinity=0, rgba=[0.85, 0.2, 0.1, 0.6])
-    body.add_site(name=prefix + "racket_head", pos=head)
+    body.add_geom(name=prefix + RACKET_HEAD, type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=head, size=[rk.head_radius_m, 0.5 * rk.head_thickness_m, 0], mass=head_mass, contype=0, conaffinity=0, rgba=[0.85, 0.2, 0.1, 0.6])
+    body.add_site(name=prefix + RACKET_HEAD, pos=head)
     body.add_site(name=prefix + "racket_grip")
     if cfg.backhand == "two":
-        body.add_site(name=prefix + "racket_second_grip", pos=frame.rotation.T @ (frame.second_grip - frame.grip))
+        body.add_site(name=prefix + RACKET_SECOND_GRIP, pos=frame.rotation.T @ (frame.second_grip - frame.grip))
 
 
 def _add_racket_sensors(spec: mujoco.MjSpec, prefix: str) -> None:
     """Head centre, face normal, shaft axis and world velocities in sensordata, so they come out of
     every physics step (mujoco.rollout returns sensordata per step)."""
     for key, sensor in RACKET_SENSORS.items():
-        spec.add_sensor(name=f"{prefix}racket_head_{key}", type=sensor, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=prefix + "racket_head")
+        spec.add_sensor(name=f"{prefix}{RACKET_HEAD}_{key}", type=sensor, objtype=mujoco.mjtObj.mjOBJ_SITE, objname=prefix + RACKET_HEAD)
 
 
 def set_physics_options(spec: mujoco.MjSpec, timestep: float = 1.0 / 120.0) -> None:
@@ -201,7 +208,7 @@ def build_spec(cfg: HumanoidConfig = HumanoidConfig(), prefix: str = "") -> mujo
     for j, name in enumerate(JOINT_NAMES):
         if j == 0:
             body = spec.worldbody.add_body(name=prefix + name, pos=rest_positions(cfg.shape)[0])
-            body.add_freejoint(name=prefix + "root")
+            body.add_freejoint(name=prefix + ROOT_JOINT)
         else:
             body = bodies[PARENTS[j]].add_body(name=prefix + name, pos=offsets[j])
             for a, axis in enumerate(HINGE_AXES):
@@ -230,7 +237,7 @@ def build_spec(cfg: HumanoidConfig = HumanoidConfig(), prefix: str = "") -> mujo
         for k, rname in enumerate(RESIDUAL_NAMES):
             gear = [0.0] * 6
             gear[k] = cfg.residual_force_scale
-            spec.add_actuator(name=prefix + rname, target=prefix + "root", trntype=mujoco.mjtTrn.mjTRN_JOINT, gear=gear)
+            spec.add_actuator(name=prefix + rname, target=prefix + ROOT_JOINT, trntype=mujoco.mjtTrn.mjTRN_JOINT, gear=gear)
     return spec
 
 
@@ -290,7 +297,7 @@ class HumanoidLayout:
 
         hinge_names = [f"{n}_{a}" for n in JOINT_NAMES[1:] for a in HINGE_AXES]
         hinge_ids = np.array([find(mujoco.mjtObj.mjOBJ_JOINT, n) for n in hinge_names])
-        root = find(mujoco.mjtObj.mjOBJ_JOINT, "root")
+        root = find(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
         residual = [find(mujoco.mjtObj.mjOBJ_ACTUATOR, n, required=False) for n in RESIDUAL_NAMES]
         return cls(
             prefix=prefix,
@@ -303,14 +310,14 @@ class HumanoidLayout:
             hinge_dof_adr=model.jnt_dofadr[hinge_ids].copy(),
             pd_actuator_ids=np.array([find(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in hinge_names]),
             residual_actuator_ids=np.array([i for i in residual if i >= 0], dtype=np.int64),
-            racket_body_id=find(mujoco.mjtObj.mjOBJ_BODY, "racket"),
-            racket_head_site_id=find(mujoco.mjtObj.mjOBJ_SITE, "racket_head"),
-            racket_head_geom_id=find(mujoco.mjtObj.mjOBJ_GEOM, "racket_head"),
-            racket_second_grip_site_id=find(mujoco.mjtObj.mjOBJ_SITE, "racket_second_grip", required=False),
+            racket_body_id=find(mujoco.mjtObj.mjOBJ_BODY, RACKET_BODY),
+            racket_head_site_id=find(mujoco.mjtObj.mjOBJ_SITE, RACKET_HEAD),
+            racket_head_geom_id=find(mujoco.mjtObj.mjOBJ_GEOM, RACKET_HEAD),
+            racket_second_grip_site_id=find(mujoco.mjtObj.mjOBJ_SITE, RACKET_SECOND_GRIP, required=False),
             racket_sensor_adr={
                 key: int(model.sensor_adr[i])
                 for key in RACKET_SENSORS
-                if (i := find(mujoco.mjtObj.mjOBJ_SENSOR, f"racket_head_{key}", required=False)) >= 0
+                if (i := find(mujoco.mjtObj.mjOBJ_SENSOR, f"{RACKET_HEAD}_{key}", required=False)) >= 0
             },
         )
 

@@ -106,6 +106,8 @@ def test_left_handed_build_is_the_mirror_of_the_right_handed_one():
     mirrored = _mirror_qpos(right, left, qpos, left_model.nq)
     swap = list(MIRROR)
     np.testing.assert_allclose(left_model.body_mass[left.body_ids], right_model.body_mass[right.body_ids][swap], atol=1e-12)
+    np.testing.assert_allclose(left_model.body_inertia[left.body_ids], right_model.body_inertia[right.body_ids][swap], atol=1e-12)
+    np.testing.assert_allclose(left_model.body_inertia[left.racket_body_id], right_model.body_inertia[right.racket_body_id], atol=1e-12)
     for dr, dl in zip(_kinematics(right_model, qpos), _kinematics(left_model, mirrored)):
         np.testing.assert_allclose(dl.xpos[left.body_ids], (dr.xpos[right.body_ids] @ MIRROR_X)[swap], atol=1e-9)
         # centres of mass catch any asymmetry of the geoms
