@@ -1,4 +1,4 @@
-"""The court as MuJoCo geometry: surface, lines, net, surround and lights, for rendering.
+"""The court as MuJoCo geometry: surface, lines, net, surround, boards and lights, for rendering.
 
 Everything here is visual (contype = conaffinity = 0) except the ground plane at z = 0, which is
 what players stand on and balls bounce on. The visual layers sit a few millimetres above the
@@ -56,8 +56,8 @@ class SurfaceStyle:
     court: RGB
     surround: RGB
     lines: RGB
-    boards: RGB
-    stands: RGB
+    boards: RGB     # the advertising boards round the run-off
+    stands: RGB     # the crowd beyond them: the skybox at the horizon
     speckle: float  # amplitude of the random texture on the surround (clay dust, worn grass)
 
 
@@ -85,7 +85,7 @@ def surface_style(surface: str) -> SurfaceStyle:
 
 
 def add_court(spec: mujoco.MjSpec, surface: str = "hard") -> None:
-    """Add the ground plane, court, lines, net, surround, stands and lights to `spec`'s world.
+    """Add the ground plane, court, lines, net, boards, a dark arena skybox and lights to `spec`.
 
     Names are prefixed "court_" except the collidable plane, "ground". Also sets the headlight
     (ambient only) and a sun with shadows; see the module docstring for why.
