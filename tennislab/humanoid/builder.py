@@ -27,7 +27,7 @@ import numpy as np
 
 from tennislab.errors import UserError
 from tennislab.humanoid.racket import Grip, RacketConfig, dominant_wrist, racket_frame_in_wrist
-from tennislab.humanoid.segments import BODY_CONAFFINITY, BODY_CONTYPE, body_primitives
+from tennislab.humanoid.segments import BODY_CONAFFINITY, BODY_CONTYPE, Primitive, body_primitives
 from tennislab.humanoid.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, joint_offsets, rest_positions
 from tennislab.motion.clip import Backhand, Handedness
 
@@ -89,6 +89,11 @@ class HumanoidConfig:
     timestep: float = 1.0 / 120.0
 
 
+def hinge_names() -> list[str]:
+    """The 69 hinge (and PD actuator) names, unprefixed, in skeleton order: joint 1 x, y, z, joint 2 x, ..."""
+    return [f"{n}_{a}" for n in JOINT_NAMES[1:] for a in HINGE_AXES]
+
+
 def _group(name: str) -> str:
     return name.split("_", 1)[-1] if "_" in name else name
 
@@ -145,13 +150,15 @@ def _validate(cfg: HumanoidConfig) -> None:
         raise UserError("timestep must be in (0, 0.02] s, armature >= 0 and gain_scale > 0")
 
 
-def _add_primitive_geom(body: mujoco.MjsBody, name: str, prim, density: float) -> None:
+_GEOM_TYPES = {"capsule": mujoco.mjtGeom.mjGEOM_CAPSULE, "box": mujoco.mjtGeom.mjGEOM_BOX, "sphere": mujoco.mjtGeom.mjGEOM_SPHERE}
+
+
+def _add_primitive_geom(body: mujoco.MjsBody, name: str, prim: Primitive, density: float) -> None:
     if prim.kind == "capsule":
-        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=list(prim.start) + list(prim.end), size=[prim.size[0], 0, 0], density=density, contype=BODY_CONTYPE, conaffinity=BODY_CONAFFINITY)
-    elif prim.kind == "box":
-        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_BOX, pos=list(prim.start), size=list(prim.size), density=density, contype=BODY_CONTYPE, conaffinity=BODY_CONAFFINITY)
+        placement = {"fromto": list(prim.start) + list(prim.end), "size": [prim.size[0], 0, 0]}
     else:
-        body.add_geom(name=name, type=mujoco.mjtGeom.mjGEOM_SPHERE, pos=list(prim.start), size=[prim.size[0], 0, 0], density=density, contype=BODY_CONTYPE, conaffinity=BODY_CONAFFINITY)
+        placement = {"pos": list(prim.start), "size": list(prim.size) + [0.0] * (3 - len(prim.size))}
+    body.add_geom(name=name, type=_GEOM_TYPES[prim.kind], density=density, contype=BODY_CONTYPE, conaffinity=BODY_CONAFFINITY, **placement)
 
 
 def _add_racket(wrist: mujoco.MjsBody, cfg: HumanoidConfig, prefix: str) -> None:
@@ -167,7 +174,7 @@ def _add_racket(wrist: mujoco.MjsBody, cfg: HumanoidConfig, prefix: str) -> None
     # A cylinder's axis is its local z: the racket frame's z is the face normal.
     body.add_geom(name=prefix + RACKET_HEAD, type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=head, size=[rk.head_radius_m, 0.5 * rk.head_thickness_m, 0], mass=head_mass, contype=0, conaffinity=0, rgba=[0.85, 0.2, 0.1, 0.6])
     body.add_site(name=prefix + RACKET_HEAD, pos=head)
-    body.add_site(name=prefix + "racket_grip")
+    body.add_site(name=prefix + "racket_grip")  # the dominant hand's grip point, the racket frame's origin
     if cfg.backhand == "two":
         body.add_site(name=prefix + RACKET_SECOND_GRIP, pos=frame.rotation.T @ (frame.second_grip - frame.grip))
 
@@ -211,13 +218,10 @@ def build_spec(cfg: HumanoidConfig = HumanoidConfig(), prefix: str = "") -> mujo
             body.add_freejoint(name=prefix + ROOT_JOINT)
         else:
             body = bodies[PARENTS[j]].add_body(name=prefix + name, pos=offsets[j])
-            for a, axis in enumerate(HINGE_AXES):
-                h = 3 * (j - 1) + a
-                unit = [0.0, 0.0, 0.0]
-                unit[a] = 1.0
+            for a, axis in enumerate(HINGE_AXES):  # added in order x, y, z: R_local = Rx Ry Rz
                 body.add_joint(
-                    name=f"{prefix}{name}_{axis}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=unit,
-                    armature=cfg.armature, damping=kd[h], limited=int(limited[j - 1, a]), range=ranges[j - 1, a],
+                    name=f"{prefix}{name}_{axis}", type=mujoco.mjtJoint.mjJNT_HINGE, axis=np.eye(3)[a],
+                    armature=cfg.armature, damping=kd[3 * (j - 1) + a], limited=int(limited[j - 1, a]), range=ranges[j - 1, a],
                 )
         bodies.append(body)
     for k, prim in enumerate(prims):
@@ -226,13 +230,12 @@ def build_spec(cfg: HumanoidConfig = HumanoidConfig(), prefix: str = "") -> mujo
     if cfg.racket_sensors:
         _add_racket_sensors(spec, prefix)
 
-    for j, name in enumerate(JOINT_NAMES[1:], start=1):
-        for a, axis in enumerate(HINGE_AXES):
-            act = spec.add_actuator(name=f"{prefix}{name}_{axis}", target=f"{prefix}{name}_{axis}", trntype=mujoco.mjtTrn.mjTRN_JOINT)
-            act.set_to_position(kp=kp[3 * (j - 1) + a])
-            if cfg.torque_limit_rad is not None:
-                act.forcelimited = 1
-                act.forcerange = [-kp[3 * (j - 1) + a] * cfg.torque_limit_rad, kp[3 * (j - 1) + a] * cfg.torque_limit_rad]
+    for hinge, gain in zip(hinge_names(), kp):
+        act = spec.add_actuator(name=prefix + hinge, target=prefix + hinge, trntype=mujoco.mjtTrn.mjTRN_JOINT)
+        act.set_to_position(kp=gain)
+        if cfg.torque_limit_rad is not None:
+            act.forcelimited = 1
+            act.forcerange = [-gain * cfg.torque_limit_rad, gain * cfg.torque_limit_rad]
     if cfg.residual_root_force:
         for k, rname in enumerate(RESIDUAL_NAMES):
             gear = [0.0] * 6
@@ -295,8 +298,8 @@ class HumanoidLayout:
                 raise UserError(f"model has no {kind.name[6:].lower()} named {prefix + name!r}: wrong prefix?")
             return i
 
-        hinge_names = [f"{n}_{a}" for n in JOINT_NAMES[1:] for a in HINGE_AXES]
-        hinge_ids = np.array([find(mujoco.mjtObj.mjOBJ_JOINT, n) for n in hinge_names])
+        hinges = hinge_names()
+        hinge_ids = np.array([find(mujoco.mjtObj.mjOBJ_JOINT, n) for n in hinges])
         root = find(mujoco.mjtObj.mjOBJ_JOINT, ROOT_JOINT)
         residual = [find(mujoco.mjtObj.mjOBJ_ACTUATOR, n, required=False) for n in RESIDUAL_NAMES]
         return cls(
@@ -308,7 +311,7 @@ class HumanoidLayout:
             hinge_joint_ids=hinge_ids,
             hinge_qpos_adr=model.jnt_qposadr[hinge_ids].copy(),
             hinge_dof_adr=model.jnt_dofadr[hinge_ids].copy(),
-            pd_actuator_ids=np.array([find(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in hinge_names]),
+            pd_actuator_ids=np.array([find(mujoco.mjtObj.mjOBJ_ACTUATOR, n) for n in hinges]),
             residual_actuator_ids=np.array([i for i in residual if i >= 0], dtype=np.int64),
             racket_body_id=find(mujoco.mjtObj.mjOBJ_BODY, RACKET_BODY),
             racket_head_site_id=find(mujoco.mjtObj.mjOBJ_SITE, RACKET_HEAD),

@@ -50,7 +50,7 @@ def test_per_sample_offsets_and_float32():
     pos, _ = fk.forward_kinematics(root, rotations, offsets)
     for i, s in enumerate(shapes):
         single, _ = fk.forward_kinematics(root[i], rotations[i], joint_offsets(s))
-        torch.testing.assert_close(pos[i], single)
+        np.testing.assert_allclose(pos[i].numpy(), single.numpy(), atol=1e-6)
     assert pos.dtype == torch.float32
 
 
