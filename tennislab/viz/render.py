@@ -144,11 +144,17 @@ class SceneRenderer:
             self._scene.ngeom += 1
 
     def close(self) -> None:
+        """Free the MuJoCo context while its GL context is current, then the GL context."""
         if self._gl is not None:
             self._gl.make_current()
             self._context.free()
+            self._context = None
             self._gl.free()
             self._gl = None
+
+    def __del__(self) -> None:
+        if getattr(self, "_gl", None) is not None:
+            self.close()
 
     def __enter__(self) -> "SceneRenderer":
         return self

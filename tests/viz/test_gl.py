@@ -58,3 +58,14 @@ def test_no_working_backend_names_each_failure_and_the_fix():
 def test_probe_accepts_this_process_backend_and_rejects_a_bogus_one():
     assert gl.probe(gl.backend()) is None
     assert gl.probe("no-such-backend") is not None
+
+
+def test_a_context_that_cannot_be_made_is_a_user_error(monkeypatch):
+    class Broken:
+        def __init__(self, width, height):
+            raise RuntimeError("eglInitialize() failed")
+
+    monkeypatch.setattr(gl, "backend", lambda: "egl")
+    monkeypatch.setattr(gl, "context_class", lambda name=None: Broken)
+    with pytest.raises(UserError, match=r"MUJOCO_GL=egl \(eglInitialize\(\) failed\).*libegl1"):
+        gl.create_context(16, 16)
