@@ -23,6 +23,7 @@ Leaf = tuple[str, str]
 Group = tuple[str, dict[str, Leaf]]
 COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
+    "demo": ("tennislab.demo:run", "the main job for now: incoming balls over the court, rendered to MP4, landings printed"),
     "calibrate": ("tennislab.video.camera_track:run", "broadcast video -> per-frame court camera (camera.json), replays and cut-aways as null"),
     "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
