@@ -19,8 +19,10 @@ import numpy as np
 
 from tennislab.humanoid.skeleton import FOOT_JOINTS, BodyShape, rest_positions
 
-CONTACT_HEIGHT_M = 0.03
-"""a sole point lower than this above the ground (z = 0) touches it"""
+CONTACT_HEIGHT_M = 0.02
+"""a sole point lower than this above the ground (z = 0) touches it: 2 cm leaves out feet
+skimming the court in a swing (3 cm counted those in walking mocap) yet holds the ~1 cm error of
+estimating soles from joints"""
 
 
 def jitter_terms(positions: Any, fps: float) -> Any:
