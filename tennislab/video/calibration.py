@@ -147,10 +147,11 @@ def nearest_line(points: np.ndarray, segments: np.ndarray, max_distance: float) 
 
 def _line_residuals(params: np.ndarray, pp, points: np.ndarray, line_index: np.ndarray) -> np.ndarray:
     """Signed pixel distance of each point to the projected court line it was associated with."""
-    seg = projected_segments(params, pp)[line_index]  # (N, 2, 2)
+    seg = projected_segments(params, pp)  # (L, 2, 2)
     d = seg[:, 1] - seg[:, 0]
     normal = np.stack([-d[:, 1], d[:, 0]], axis=-1) / np.maximum(np.linalg.norm(d, axis=-1, keepdims=True), 1e-9)
-    res = ((points - seg[:, 0]) * normal).sum(-1)
+    offset = -(normal * seg[:, 0]).sum(-1)
+    res = points[:, 0] * normal[line_index, 0] + points[:, 1] * normal[line_index, 1] + offset[line_index]
     return np.where(np.isfinite(res), res, 1e3)
 
 
@@ -172,7 +173,7 @@ def refine_camera(
     iterations: int = 8,
 ) -> tuple[PinholeCamera, LineFit]:
     """Iterative closest line: associate white pixels to the nearest projected court line within a
-    shrinking band, then solve the camera parameters by robust least squares on the point-to-line
+    shrinking band (twice per band), then solve the camera parameters by robust least squares on the point-to-line
     distances. With `fixed_centre`, only the focal length and rotation move (a broadcast camera
     pans and zooms about a fixed head)."""
     pp = camera.principal_point
@@ -181,7 +182,7 @@ def refine_camera(
         params = np.concatenate([params[:4], fixed_centre])
     n_free = 7 if fixed_centre is None else 4
     fit = LineFit(np.zeros((0, 2)), np.zeros(0, dtype=int), np.inf)
-    for band in bands_px:
+    for band in np.repeat(bands_px, 2):  # re-associate once more after each band's first solve
         index, _ = nearest_line(line_pixels, projected_segments(params, pp), band)
         keep = index >= 0
         if keep.sum() < 20 or len(np.unique(index[keep])) < 4:
@@ -191,7 +192,9 @@ def refine_camera(
         def residuals(free: np.ndarray) -> np.ndarray:
             return _line_residuals(np.concatenate([free, params[n_free:]]), pp, pts, idx)
 
-        free = _robust_gauss_newton(residuals, params[:n_free], _FD_STEPS[:n_free], loss_scale_px, iterations)
+        # A wide band starts far from the lines: its loss is as wide, so distant pixels still pull.
+        scale = max(loss_scale_px, band / 4.0)
+        free = _robust_gauss_newton(residuals, params[:n_free], _FD_STEPS[:n_free], scale, iterations)
         params = np.concatenate([free, params[n_free:]])
         res = np.abs(residuals(free))
         inlier = res < 3.0 * max(loss_scale_px, 1.0)
@@ -234,3 +237,17 @@ def _robust_gauss_newton(residuals, x: np.ndarray, steps: np.ndarray, scale: flo
         if not improved or np.all(np.abs(step) < 0.05 * steps):
             break
     return x
+
+
+def look_at_camera(centre: np.ndarray, target: np.ndarray, focal: float, image_size: tuple[int, int], roll_deg: float = 0.0) -> PinholeCamera:
+    """A camera at `centre` (court metres) whose optical axis passes through `target`, court z up
+    in the image (camera y down), rolled by roll_deg about the axis."""
+    centre, target = np.asarray(centre, dtype=float), np.asarray(target, dtype=float)
+    forward = (target - centre) / np.linalg.norm(target - centre)
+    right = np.cross(forward, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    down = np.cross(forward, right)
+    R = np.stack([right, down, forward])
+    c, s = np.cos(np.radians(roll_deg)), np.sin(np.radians(roll_deg))
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R
+    return PinholeCamera(float(focal), (image_size[0] / 2.0, image_size[1] / 2.0), R, centre)

@@ -132,11 +132,12 @@ def track_camera(frames: Iterable[np.ndarray], config: CameraTrackConfig | None 
         size = size or (image.shape[1], image.shape[0])
         if (image.shape[1], image.shape[0]) != size:
             raise UserError(f"frame {index} is {image.shape[1]}x{image.shape[0]}, the clip started at {size[0]}x{size[1]}")
-        lines = frame_lines(image, config.detection)
         fit, status = None, "tracked"
         if previous is not None:
+            lines = frame_lines(image, config.detection, coherence=False, max_pixels=config.max_track_pixels)
             fit, pixels = _track_from(previous, lines, config)
         if fit is None:
+            lines = frame_lines(image, config.detection)
             if previous is None and lost_for >= 3 and lost_for % config.lost_retry_every:
                 skipped.append((index, lines))
                 out.append(FrameCamera(None, "no_court"))

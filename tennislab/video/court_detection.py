@@ -72,14 +72,14 @@ class CourtFit:
     score: float             # court-line samples on white minus half of those visible but off white
 
 
-def white_line_mask(image: np.ndarray, config: CourtDetectionConfig) -> np.ndarray:
+def white_line_mask(image: np.ndarray, config: CourtDetectionConfig, coherence: bool = True) -> np.ndarray:
     """Boolean (H, W) mask of court-line candidate pixels in an RGB uint8 image.
 
     The test runs on whiteness, the smallest of R, G and B: paint raises all three channels, while
     a coloured surface (clay, a green or blue court, a red shirt) is low in at least one, so a faint
     line on clay still stands out and a bright coloured stripe does not."""
     scale = image.shape[0] / 1080.0
-    white = image.min(axis=-1).astype(np.int16)
+    white = np.minimum(np.minimum(image[..., 0], image[..., 1]), image[..., 2]).astype(np.int16)
     tau = max(2, int(round(config.line_offset_px * scale)))
     c = config.min_contrast
     pad = np.pad(white, tau, mode="edge")
@@ -88,7 +88,7 @@ def white_line_mask(image: np.ndarray, config: CourtDetectionConfig) -> np.ndarr
     up, down = pad[:h, tau:tau + w], pad[2 * tau:, tau:tau + w]
     thin = ((white - left > c) & (white - right > c)) | ((white - up > c) & (white - down > c))
     mask = thin & (white >= config.min_whiteness)
-    if config.min_coherence > 0:
+    if coherence and config.min_coherence > 0:
         mask &= _coherence(white.astype(np.float32), scale) >= config.min_coherence
     return mask
 
@@ -106,15 +106,20 @@ def _coherence(lum: np.ndarray, scale: float) -> np.ndarray:
     return num / den
 
 
-def frame_lines(image: np.ndarray, config: CourtDetectionConfig) -> FrameLines:
-    """The white-line mask of a frame and the pixels the refinement fits to."""
-    mask = white_line_mask(image, config)
+def frame_lines(image: np.ndarray, config: CourtDetectionConfig, coherence: bool = True,
+                max_pixels: int | None = None) -> FrameLines:
+    """The white-line mask of a frame and the pixels the refinement fits to.
+
+    Without the coherence test the mask is cheaper and keeps text and texture; that is fine for
+    refining a camera that is already close (pixels far from the projected court lines are never
+    associated) but not for the full search."""
+    mask = white_line_mask(image, config, coherence)
     scale = image.shape[0] / 1080.0
     support = cv2.dilate(mask.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
     r = max(1, int(round(3 * scale)))
     search = cv2.dilate(mask.astype(np.uint8), np.ones((2 * r + 1, 2 * r + 1), np.uint8)).astype(bool)
     v, u = np.nonzero(mask)
-    step = max(1, int(np.ceil(len(u) / config.max_line_pixels)))
+    step = max(1, int(np.ceil(len(u) / (max_pixels or config.max_line_pixels))))
     pixels = np.stack([u[::step], v[::step]], axis=1).astype(float)
     return FrameLines(mask, support, search, pixels, scale)
 
