@@ -70,11 +70,7 @@ def linear_velocity(positions: Tensor, fps: float) -> Tensor:
 
     Central differences inside, one-sided at both ends (like numpy.gradient); needs T >= 2.
     """
-    _check_time_axis(positions)
-    inner = (positions[..., 2:, :, :] - positions[..., :-2, :, :]) * (0.5 * fps)
-    first = (positions[..., 1:2, :, :] - positions[..., :1, :, :]) * fps
-    last = (positions[..., -1:, :, :] - positions[..., -2:-1, :, :]) * fps
-    return torch.cat([first, inner, last], dim=-3)
+    return _time_derivative(positions, fps, lambda later, earlier: later - earlier)
 
 
 def angular_velocity(world_rotations: Tensor, fps: float) -> Tensor:
@@ -82,18 +78,31 @@ def angular_velocity(world_rotations: Tensor, fps: float) -> Tensor:
 
     Same stencil as linear_velocity, on the rotation between the neighbouring frames.
     """
-    _check_time_axis(world_rotations)
-    q = world_rotations
-
-    def rate(later: Tensor, earlier: Tensor, scale: float) -> Tensor:
-        return quat_to_axis_angle(quat_multiply(later, quat_conjugate(earlier))) * scale
-
-    inner = rate(q[..., 2:, :, :], q[..., :-2, :, :], 0.5 * fps)
-    first = rate(q[..., 1:2, :, :], q[..., :1, :, :], fps)
-    last = rate(q[..., -1:, :, :], q[..., -2:-1, :, :], fps)
-    return torch.cat([first, inner, last], dim=-3)
+    return _time_derivative(world_rotations, fps, lambda later, earlier: quat_to_axis_angle(quat_multiply(later, quat_conjugate(earlier))))
 
 
-def _check_time_axis(x: Tensor) -> None:
+def pose_velocities(root_pos: Tensor, rotations: Tensor, fps: float) -> tuple[Tensor, Tensor, Tensor]:
+    """MuJoCo's qvel terms of a motion sampled at `fps`, e.g. to start a simulation from a clip.
+
+    root_pos (...,T,3), rotations (...,T,24,4) -> (root linear velocity (...,T,3), world frame;
+    root angular velocity (...,T,3), pelvis frame; hinge rates (...,T,23,3), in qvel's order).
+    Interior frames equal mujoco.mj_differentiatePos between frames t-1 and t+1 over 2/fps. Hinge
+    rates differentiate the three-hinge angles, wrapped across +-pi; near gimbal lock (middle
+    hinge at +-pi/2) the angles, and so their rates, are ill-defined.
+    """
+    linear = linear_velocity(root_pos[..., None, :], fps)[..., 0, :]
+    root = quat_normalize(rotations[..., :1, :])
+    local = _time_derivative(root, fps, lambda later, earlier: quat_to_axis_angle(quat_multiply(quat_conjugate(earlier), later)))
+    _, angles = rotations_to_joint_angles(rotations)
+    rates = _time_derivative(angles, fps, lambda later, earlier: torch.remainder(later - earlier + torch.pi, 2 * torch.pi) - torch.pi)
+    return linear, local[..., 0, :], rates
+
+
+def _time_derivative(x: Tensor, fps: float, difference) -> Tensor:
+    """Rate of change along dim -3 of (...,T,J,C): `difference(later, earlier)` over the time between."""
     if x.dim() < 3 or x.shape[-3] < 2:
         raise ValueError(f"expected (...,T,J,C) with T >= 2 frames, got {tuple(x.shape)}")
+    inner = difference(x[..., 2:, :, :], x[..., :-2, :, :]) * (0.5 * fps)
+    first = difference(x[..., 1:2, :, :], x[..., :1, :, :]) * fps
+    last = difference(x[..., -1:, :, :], x[..., -2:-1, :, :]) * fps
+    return torch.cat([first, inner, last], dim=-3)

@@ -310,3 +310,34 @@ def test_torque_limit_clamps_pd_torque_to_kp_times_the_angle():
     np.testing.assert_allclose(d.actuator_force[layout.pd_actuator_ids], 0.5 * kp)
     unlimited = build_model(HumanoidConfig())
     assert not unlimited.actuator_forcelimited[layout.pd_actuator_ids].any()
+
+
+def test_pose_velocities_equal_mujocos_differentiate_pos():
+    from tennislab.kinematics.fk import pose_velocities, rotations_to_joint_angles
+
+    model = build_model(HumanoidConfig())
+    layout = HumanoidLayout.from_model(model)
+    fps, frames = 30.0, 20
+    t = np.arange(frames)[:, None] / fps
+    rng = np.random.default_rng(8)
+    # a smooth motion whose angles cross +-pi (the wrap) and a tumbling root
+    angles = rng.uniform(-3, 3, (1, NUM_HINGES)) + rng.uniform(-4, 4, (1, NUM_HINGES)) * t
+    angles[:, 1::3] = np.clip(angles[:, 1::3], -1.2, 1.2)  # keep the middle hinge off gimbal lock
+    rotvec = np.array([0.3, -0.2, 0.5]) + np.array([2.0, -1.0, 3.0]) * t
+    from scipy.spatial.transform import Rotation
+
+    quat = Rotation.from_rotvec(rotvec).as_quat()[:, [3, 0, 1, 2]]
+    qpos = np.tile(model.qpos0, (frames, 1))
+    layout.set_pose(qpos, np.c_[np.sin(t), t, 1 + t**2], quat, angles)
+    root, root_quat, hinge = (torch.as_tensor(x) for x in layout.get_pose(qpos))
+    # the motion only knows rotations, whose angles come back wrapped into (-pi, pi]
+    rotations = joint_angles_to_rotations(root_quat, hinge.reshape(frames, NUM_JOINTS - 1, 3))
+    assert (rotations_to_joint_angles(rotations)[1].abs() <= np.pi).all() and hinge.abs().max() > 4
+    linear, local, rates = pose_velocities(root, rotations, fps)
+    for i in range(1, frames - 1):
+        qvel = np.zeros(model.nv)
+        mujoco.mj_differentiatePos(model, qvel, 2 / fps, qpos[i - 1], qpos[i + 1])
+        a = layout.root_dof_adr
+        np.testing.assert_allclose(linear[i].numpy(), qvel[a : a + 3], atol=1e-9)
+        np.testing.assert_allclose(local[i].numpy(), qvel[a + 3 : a + 6], atol=1e-9)
+        np.testing.assert_allclose(rates[i].reshape(-1).numpy(), qvel[layout.hinge_dof_adr], atol=1e-6)
