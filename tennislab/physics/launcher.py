@@ -36,6 +36,8 @@ class LaunchConfig:
     elevation_deg: Range = (-6.0, 30.0)
     """bracket of the launch elevation, which is solved per ball to land on its aim point"""
     aim_iterations: int = 4
+    aim_substep_hz: float = 240.0
+    """RK4 rate of the aiming flights (the screening flight uses the simulation's own)"""
     bounce_x: Range = (-3.0, 3.0)
     bounce_y: Range = (-BASELINE_Y, -SERVICE_LINE_Y)
     """between the service line and the baseline of the player's half (paper)"""
@@ -90,9 +92,12 @@ def draw_candidates(
         horizontal = heading * (speed * np.cos(elevation))[:, None]
         return np.concatenate([horizontal, (speed * np.sin(elevation))[:, None]], 1)
 
+    # Aiming only picks the elevation (screening flies the real thing), so coarser RK4 substeps do.
+    aim_flight = dataclasses.replace(flight, substep_hz=cfg.aim_substep_hz)
+
     def carry(elevation: np.ndarray) -> np.ndarray:
         """Horizontal distance to the first bounce (inf if the ball has not landed in time)."""
-        shot = forecast_shot(pos, velocity(elevation), spin, flight, horizon_s=3.0, chunk_s=cfg.physics_dt)
+        shot = forecast_shot(pos, velocity(elevation), spin, aim_flight, horizon_s=3.0, chunk_s=cfg.physics_dt)
         return np.where(shot.bounced, np.linalg.norm(shot.bounce_pos[:, :2] - pos[:, :2], axis=1), np.inf)
 
     # Regula falsi (Illinois) on the elevation, bracketed by the configured range.
@@ -111,7 +116,8 @@ def draw_candidates(
 
 
 def screen(pos, vel, spin, flight: BallFlight, cfg: LaunchConfig, horizon_s: float = 5.0):
-    """Fly candidates to the top of their first rebound: (accepted mask, bounce pos, bounce time)."""
+    """Fly candidates until they rise above min_rise_m after the bounce or fall back: (accepted
+    mask, bounce pos, bounce time)."""
     n = len(pos)
     bounce_pos = np.full((n, 3), np.nan)
     bounce_time = np.full(n, np.nan)
@@ -132,7 +138,7 @@ def screen(pos, vel, spin, flight: BallFlight, cfg: LaunchConfig, horizon_s: flo
         rise[active[after]] = np.maximum(rise[active[after]], pos[after, 2])
         rejected[active[~after & (pos[:, 1] < cfg.bounce_y[0])]] = True  # past the region in the air: long
         t += cfg.physics_dt
-        finished = rejected[active] | (after & ~fresh & (vel[:, 2] < 0.0))
+        finished = rejected[active] | (after & ((rise[active] > cfg.min_rise_m) | ~fresh & (vel[:, 2] < 0.0)))
         keep = ~finished
         active, pos, vel, spin = active[keep], pos[keep], vel[keep], spin[keep]
     bx, by = bounce_pos[:, 0], bounce_pos[:, 1]
