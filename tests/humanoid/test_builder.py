@@ -341,3 +341,24 @@ def test_pose_velocities_equal_mujocos_differentiate_pos():
         np.testing.assert_allclose(linear[i].numpy(), qvel[a : a + 3], atol=1e-9)
         np.testing.assert_allclose(local[i].numpy(), qvel[a + 3 : a + 6], atol=1e-9)
         np.testing.assert_allclose(rates[i].reshape(-1).numpy(), qvel[layout.hinge_dof_adr], atol=1e-6)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("torque_limit_rad,amplitude", [(None, 1.0), (1.0, np.pi / 2)])
+def test_ten_second_episodes_of_random_pd_targets_stay_stable(torque_limit_rad, amplitude):
+    """48 worlds x 10 s at 120 Hz, a new uniform random target on every hinge at 30 Hz."""
+    from mujoco import rollout
+
+    model = build_model(HumanoidConfig(torque_limit_rad=torque_limit_rad))
+    layout = HumanoidLayout.from_model(model)
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    initial = np.zeros(mujoco.mj_stateSize(model, full))
+    mujoco.mj_getState(model, mujoco.MjData(model), initial, full)
+    worlds, steps = 48, 1200
+    rng = np.random.default_rng(9)
+    ctrl = np.zeros((worlds, steps, model.nu))
+    ctrl[..., layout.pd_actuator_ids] = np.repeat(rng.uniform(-amplitude, amplitude, (worlds, steps // 4, NUM_HINGES)), 4, axis=1)
+    ctrl[..., layout.residual_actuator_ids] = np.repeat(rng.uniform(-1, 1, (worlds, steps // 4, 6)), 4, axis=1)
+    states, _ = rollout.rollout(model, [mujoco.MjData(model) for _ in range(2)], np.tile(initial, (worlds, 1)), ctrl)
+    qvel = states[..., 1 + model.nq : 1 + model.nq + model.nv]
+    assert np.isfinite(states).all() and np.abs(qvel).max() < 200
