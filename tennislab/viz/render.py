@@ -139,8 +139,10 @@ class SceneRenderer:
         sizes = np.array([TRAIL_RADIUS, 0.0, 0.0])
         eye = np.eye(3).ravel()
         for point, alpha in zip(points, alphas):
-            mujoco.mjv_initGeom(self._scene.geoms[self._scene.ngeom], mujoco.mjtGeom.mjGEOM_SPHERE, sizes, point,
-                                eye, np.array([*TRAIL_RGBA, alpha], dtype=np.float32))
+            geom = self._scene.geoms[self._scene.ngeom]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_SPHERE, sizes, point, eye,
+                                np.array([*TRAIL_RGBA, alpha], dtype=np.float32))
+            geom.castshadow = False  # a trail is a drawing, not an object
             self._scene.ngeom += 1
 
     def close(self) -> None:
