@@ -133,8 +133,8 @@ class SceneRenderer:
             glcam.frustum_center = 0.0
 
     def _add_trail(self, points: np.ndarray) -> None:
-        room = self._scene.maxgeom - self._scene.ngeom
-        points = points[-room:]
+        room = max(0, self._scene.maxgeom - self._scene.ngeom)
+        points = points[len(points) - min(room, len(points)):]  # the newest that fit
         alphas = np.linspace(0.15, 0.8, len(points))
         sizes = np.array([TRAIL_RADIUS, 0.0, 0.0])
         eye = np.eye(3).ravel()

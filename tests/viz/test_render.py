@@ -158,3 +158,12 @@ def test_a_player_of_the_world_renders_where_projected():
     assert cols.min() <= u <= cols.max() and rows.min() <= v <= rows.max()
     assert abs(rows.max() - feet_v) < 3           # standing on the ground
     assert 12 < rows.max() - rows.min() < 40      # ~1.8 m tall at this distance (projection: ~29 px)
+
+
+def test_a_trail_longer_than_the_scene_holds_keeps_its_newest_points(marker_model):
+    from tennislab.viz.render import SceneRenderer
+
+    cam = orbit_camera(distance=10.0)
+    with SceneRenderer(marker_model, 64, 36, shadows=False, extra_geoms=3) as renderer:
+        renderer.render(cam, mocap_pos=np.zeros((1, 3)), trail=np.zeros((50, 3)))
+        assert renderer._scene.ngeom == renderer._scene.maxgeom
