@@ -103,6 +103,11 @@ class SceneRenderer:
         self._rect = mujoco.MjrRect(0, 0, width, height)
         self._pixels = np.empty((height, width, 3), dtype=np.uint8)
 
+    @property
+    def scene(self) -> mujoco.MjvScene:
+        """The scene of the last render (its geoms, cameras and flags)."""
+        return self._scene
+
     def render(self, camera: Camera, qpos: np.ndarray | None = None, mocap_pos: np.ndarray | None = None,
                trail: np.ndarray | None = None) -> np.ndarray:
         """(H, W, 3) uint8 RGB image, row 0 at the top; `trail` (K, 3) points oldest first."""

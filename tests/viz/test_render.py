@@ -166,4 +166,4 @@ def test_a_trail_longer_than_the_scene_holds_keeps_its_newest_points(marker_mode
     cam = orbit_camera(distance=10.0)
     with SceneRenderer(marker_model, 64, 36, shadows=False, extra_geoms=3) as renderer:
         renderer.render(cam, mocap_pos=np.zeros((1, 3)), trail=np.zeros((50, 3)))
-        assert renderer._scene.ngeom == renderer._scene.maxgeom
+        assert renderer.scene.ngeom == renderer.scene.maxgeom
