@@ -5,7 +5,8 @@ in the usual BVH axes: y up, the character facing +z (so its right hand points t
 "Zrotation Xrotation Yrotation" channels. Importing such a file restores the clip exactly (and the
 body shape's proportions from the offsets; mass and girth are not in BVH). Any other BVH (any
 joint names, channel orders, units, rest pose) is retargeted onto our skeleton by joint names
-(Mixamo, CMU and SMPL-style names are recognised) and the spine path between hips and neck.
+(Mixamo, CMU and SMPL-style names are recognised) and the spine path between hips and neck;
+position channels below the root are ignored there (our bone lengths rule).
 """
 
 from __future__ import annotations

@@ -116,11 +116,14 @@ def write_dataset(out_dir: str | Path, clips: Iterable[MotionClip], info: Option
     """Save each clip (streamed: `clips` may be a generator) and then the manifest, atomically.
 
     File names come from the clip's index and `clip.meta["name"]` (or its source). The manifest
-    is written last, so an interrupted run never leaves a manifest naming missing clips.
+    is written last, so an interrupted run never leaves a manifest naming missing clips. A folder
+    that already holds files is refused: a dataset is written whole, never merged into another.
     """
     root = Path(out_dir)
     if root.exists() and not root.is_dir():
         raise UserError(f"dataset output {root} exists and is not a folder")
+    if root.is_dir() and any(root.iterdir()):
+        raise UserError(f"dataset output {root} is not empty; choose a new folder")
     root.mkdir(parents=True, exist_ok=True)
     entries = []
     for i, clip in enumerate(clips):

@@ -14,7 +14,7 @@ from typing import Sequence
 
 import numpy as np
 
-from tennislab.motion.clip import Contact
+from tennislab.motion.clip import Contact, MotionClip
 
 TWO_PI = 2.0 * np.pi
 
@@ -57,6 +57,11 @@ def phase_labels(
         theta[t] = np.mod(start + span * (t - a.frame) / (b.frame - a.frame), TWO_PI)
         known[t] = True
     return theta, known
+
+
+def clip_phase(clip: MotionClip, max_gap_s: float = 3.0) -> tuple[np.ndarray, np.ndarray]:
+    """phase_labels of a clip's own contact labels."""
+    return phase_labels(clip.num_frames, clip.contacts, clip.fps, max_gap_s)
 
 
 def phase_features(theta: np.ndarray) -> np.ndarray:

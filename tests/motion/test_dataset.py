@@ -42,3 +42,5 @@ def test_missing_clip_file_is_a_user_error(tmp_path, make_clip):
         load_dataset(tmp_path)
     with pytest.raises(UserError, match="no motion dataset"):
         load_dataset(tmp_path / "nowhere")
+    with pytest.raises(UserError, match="not empty"):
+        write_dataset(tmp_path, [make_clip()])

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from tennislab.motion.clip import Contact
-from tennislab.motion.phase import phase_features, phase_labels
+from tennislab.motion.phase import clip_phase, phase_features, phase_labels
 
 
 def test_phase_is_pi_at_own_contact_and_linear_to_the_opponents():
@@ -32,6 +32,13 @@ def test_long_gaps_and_unsorted_labels():
     assert known[10:21].all() and theta[15] == pytest.approx(1.5 * np.pi)
     with pytest.raises(ValueError, match="share a frame"):
         phase_labels(30, [Contact(3), Contact(3, own=False)], fps=30)
+
+
+def test_clip_phase_uses_the_clip_labels(make_clip):
+    clip = make_clip(frames=40)  # own forehand at 5, opponent's hit at 20
+    theta, known = clip_phase(clip)
+    assert known[5:21].all() and not known[21:].any()
+    assert theta[5] == pytest.approx(np.pi) and theta[12] == pytest.approx(np.pi * (1 + 7 / 15))
 
 
 def test_phase_features_are_continuous_across_the_wrap():
