@@ -16,7 +16,7 @@ import numpy as np
 
 from tennislab import benchmark
 from tennislab.errors import UserError
-from tennislab.physics.forecast import forecast_positions, forecast_shot
+from tennislab.physics.forecast import RollingForecast, forecast_positions, forecast_shot
 from tennislab.physics.racket import swept_racket_hit
 from tennislab.physics.world import BallFlight
 
@@ -66,6 +66,8 @@ def ball(args: BenchBallArgs) -> None:
     pos, vel, spin = _incoming(n, args.seed)
     flight = BallFlight()
     coarse = dataclasses.replace(flight, substep_hz=240.0)
+    rolling = RollingForecast(flight, n)
+    rolling.reset(np.ones(n, bool), pos, vel, spin)
     groups = {
         "flight": (
             {
@@ -80,6 +82,7 @@ def ball(args: BenchBallArgs) -> None:
                     lambda: forecast_positions(pos, vel, spin, flight), n),
                 "forecast_positions 10 frames at 30 Hz, 240 Hz substeps": (
                     lambda: forecast_positions(pos, vel, spin, coarse), n),
+                "RollingForecast.advance (one frame), 1 kHz substeps": (rolling.advance, n),
                 "forecast_shot to the first bounce, 1 kHz substeps": (lambda: forecast_shot(pos, vel, spin, flight), n),
             },
             "balls",
@@ -93,14 +96,19 @@ def ball(args: BenchBallArgs) -> None:
             "ball-steps",
         ),
     }
+    # What the cheaper forecast costs in accuracy, measured on the same balls.
+    deviation = np.abs(forecast_positions(pos, vel, spin, coarse) - forecast_positions(pos, vel, spin, flight)).max()
+    extras = {"forecast": {"max_deviation_240hz_vs_1khz_m": float(deviation)}}
     results = {}
     for name, (candidates, unit) in groups.items():
         timings = benchmark.compare(candidates, unit=unit, rounds=args.rounds)
         title = f"ball {name}, {n} balls"
         if args.json:
             with contextlib.redirect_stdout(io.StringIO()):
-                results[name] = benchmark.report(title, timings)
+                results[name] = benchmark.report(title, timings, extra=extras.get(name))
         else:
-            benchmark.report(title, timings)
+            benchmark.report(title, timings, extra=extras.get(name))
+            for key, value in extras.get(name, {}).items():
+                print(f"  {key}: {value:.3g}")
     if args.json:
         print(json.dumps({"benchmark": "ball", "machine": benchmark.machine_description(), "balls": n, "groups": results}, indent=2))

@@ -1,7 +1,8 @@
 """Ball forecasts for observations and rewards, computed with the simulation's own integrator.
 
 - `forecast_positions`: the ball's positions at the next control frames (the high-level policy
-  observes 10 at 30 Hz, the current one first, paper section 7).
+  observes 10 at 30 Hz, the current one first, paper section 7); `RollingForecast` keeps them
+  up to date for one frame of flight per control step.
 - `forecast_shot`: for a ball just hit, where and when it will first bounce, whether that is in
   the opponent's singles court, and by how much it clears the net (the estimated-bounce reward).
 
@@ -25,6 +26,11 @@ def forecast_positions(
     pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, flight: BallFlight, frames: int = 10, rate_hz: float = 30.0
 ) -> np.ndarray:
     """Positions (N, frames, 3) at t = 0, 1/rate_hz, ...: the current position first."""
+    return _fly_frames(pos, vel, spin, flight, frames, rate_hz)[0]
+
+
+def _fly_frames(pos, vel, spin, flight: BallFlight, frames: int, rate_hz: float):
+    """Positions at `frames` control frames and the ball state (pos, vel, spin) at the last one."""
     if frames < 1 or not rate_hz > 0:
         raise ValueError("need frames >= 1 and a positive rate")
     out = np.empty((len(pos), frames, 3))
@@ -32,7 +38,40 @@ def forecast_positions(
     for k in range(1, frames):
         pos, vel, spin, _ = flight.step(pos, vel, spin, 1.0 / rate_hz)
         out[:, k] = pos
-    return out
+    return out, (np.array(pos, dtype=float), np.array(vel, dtype=float), np.array(spin, dtype=float))
+
+
+class RollingForecast:
+    """`forecast_positions` kept up to date frame by frame: one frame of flight per control step.
+
+    Between two control steps a ball in free flight (bounces and the net included) follows the
+    forecast already made, so each `advance` drops the oldest frame and flies the last one a
+    frame further. Rows whose ball was changed from outside (a racket hit, a launch) must be
+    `reset`, which forecasts them afresh.
+    """
+
+    def __init__(self, flight: BallFlight, n: int, frames: int = 10, rate_hz: float = 30.0):
+        self.flight, self.frames, self.rate_hz = flight, frames, rate_hz
+        self.positions = np.zeros((n, frames, 3))
+        self._tail = (np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))  # state at the last frame
+
+    def reset(self, mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, spin: np.ndarray) -> np.ndarray:
+        """Forecast the balls of `mask` (their current states, one row each) from scratch."""
+        mask = np.asarray(mask, bool)
+        if mask.any():
+            positions, tail = _fly_frames(pos, vel, spin, self.flight, self.frames, self.rate_hz)
+            self.positions[mask] = positions
+            for mine, new in zip(self._tail, tail):
+                mine[mask] = new
+        return self.positions
+
+    def advance(self) -> np.ndarray:
+        """Move every forecast one control frame on; returns positions (N, frames, 3)."""
+        self.positions[:, :-1] = self.positions[:, 1:]
+        pos, vel, spin, _ = self.flight.step(*self._tail, 1.0 / self.rate_hz)
+        self._tail = (pos, vel, spin)
+        self.positions[:, -1] = pos
+        return self.positions
 
 
 @dataclasses.dataclass

@@ -104,3 +104,15 @@ def test_hermite_path_interpolates_the_step_ends_and_bounds_its_speed():
     dense = path.at(np.broadcast_to(s, (5, 101)))
     speed = np.linalg.norm(np.diff(dense, axis=1), axis=2) / 0.01
     assert np.all(speed.max(axis=1) <= path.speed_bound() + 1e-9)
+
+
+def test_topspin_dips_and_backspin_floats_in_flight():
+    from tennislab.physics.forecast import forecast_shot
+
+    pos = np.tile([0.0, -11.0, 1.0], (3, 1))
+    vel = np.tile([0.0, 25.0, 5.0], (3, 1))
+    spin = np.array([[-300.0, 0, 0], [0.0, 0, 0], [300.0, 0, 0]])  # moving +y: -x is topspin
+    shot = forecast_shot(pos, vel, spin, BallFlight())
+    top, flat, back = shot.bounce_pos[:, 1]
+    assert top < flat - 2.0 and back > flat + 2.0
+    assert shot.bounce_time[0] < shot.bounce_time[1] < shot.bounce_time[2]

@@ -2,7 +2,7 @@ import numpy as np
 
 from tennislab.court.geometry import net_height
 from tennislab.physics.ball import BallParams
-from tennislab.physics.forecast import forecast_positions, forecast_shot
+from tennislab.physics.forecast import RollingForecast, forecast_positions, forecast_shot
 from tennislab.physics.world import BOUNCE, BallFlight
 
 FLIGHT = BallFlight()
@@ -72,3 +72,19 @@ def test_target_side_can_be_given():
     vel = np.array([[0.0, 22.0, 5.0]])
     assert forecast_shot(pos, vel, np.zeros((1, 3)), FLIGHT, target_side=1).lands_in[0]
     assert not forecast_shot(pos, vel, np.zeros((1, 3)), FLIGHT, target_side=-1).lands_in[0]
+
+
+def test_rolling_forecast_matches_a_fresh_one_and_resets_rows():
+    pos, vel, spin = incoming(5, seed=2)
+    rolling = RollingForecast(FLIGHT, 5)
+    rolling.reset(np.ones(5, bool), pos, vel, spin)
+    p, v, w = pos, vel, spin
+    for _ in range(12):  # through the bounce
+        got = rolling.advance()
+        p, v, w, _ = FLIGHT.step(p, v, w, 1 / 30)
+        np.testing.assert_allclose(got, forecast_positions(p, v, w, FLIGHT), atol=1e-6)
+    hit = np.array([True, False, False, False, False])
+    v2 = v.copy()
+    v2[0] = [0.0, 30.0, 5.0]  # a racket sent ball 0 back
+    got = rolling.reset(hit, p[hit], v2[hit], w[hit])
+    np.testing.assert_allclose(got, forecast_positions(p, v2, w, FLIGHT), atol=1e-6)
