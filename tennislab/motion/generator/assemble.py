@@ -91,8 +91,8 @@ class PointBuilder:
             else:
                 t_ready = shot.prev_opponent_frame / FPS + SPLIT_LANDING_S
                 self.keys.append(Key(t_ready, "ready", True, root))
-                timeline = [(-0.3 * tau, "back", True)]
-                after = [(0.3 * tau, "follow", True)]
+                timeline = [(-0.22 * tau, "back", True)]
+                after = [(0.38 * tau, "follow", True)]
             for dt, phase, hold in timeline:
                 self.keys.append(Key(tc + dt, self._template(shot.stroke, phase), hold, root))
             self.keys.append(
@@ -145,12 +145,34 @@ class PointBuilder:
         after = (values[inner + 1] - values[inner]) / (times[inner + 1] - times[inner])[:, None]
         fastest = np.where(before * after > 0, np.sign(before) * np.minimum(np.abs(before), np.abs(after)) * SWING_GAIN, 0.0)
         tangents[inner] = np.where(hold[inner, None], 0.0, fastest)
+        t = self._swing_time(t, times, hold)
         idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
         h = (times[idx + 1] - times[idx])[:, None]
         s = np.clip((t[:, None] - times[idx, None]) / h, 0.0, 1.0)
         h00, h10, h01, h11 = 2 * s**3 - 3 * s**2 + 1, s**3 - 2 * s**2 + s, -2 * s**3 + 3 * s**2, s**3 - s**2
         out = h00 * values[idx] + h10 * h * tangents[idx] + h01 * values[idx + 1] + h11 * h * tangents[idx + 1]
         return out[:, :3], out[:, 3:].reshape(len(t), NUM_JOINTS, 3)
+
+    def _swing_time(self, t: np.ndarray, times: np.ndarray, hold: np.ndarray) -> np.ndarray:
+        """Re-time each swing (from the hold key before a contact to the hold key after it) so it
+        accelerates into contact and decelerates out of it, SWING_WARP times faster at contact.
+
+        Only the timing changes, not the path through the keys, and contact stays on its frame."""
+        warped = t.copy()
+        g = SWING_WARP
+        for i, key in enumerate(self.keys):
+            if key.shot is None:
+                continue
+            b = max(j for j in range(i) if hold[j]) if any(hold[:i]) else 0
+            f = min((j for j in range(i + 1, len(times)) if hold[j]), default=len(times) - 1)
+            tb, tc, tf = times[b], times[i], times[f]
+            into = (t > tb) & (t <= tc)
+            u = (t[into] - tb) / (tc - tb)
+            warped[into] = tb + (tc - tb) * ((g - 2) * u**3 + (3 - g) * u**2)
+            out = (t > tc) & (t < tf)
+            u = (t[out] - tc) / (tf - tc)
+            warped[out] = tc + (tf - tc) * ((g - 2) * u**3 + (3 - 2 * g) * u**2 + g * u)
+        return warped
 
     def free_hand_schedule(self, t: np.ndarray, racket: RacketPoints) -> tuple[np.ndarray, np.ndarray]:
         """Frames where the free hand holds the racket (between two keys that both hold it) and
@@ -318,6 +340,8 @@ class PointBuilder:
         return out, (xt, np.stack([k[1] for k in xy_keys])), (zt, np.array([k[1] for k in z_keys]))
 
 
+SWING_WARP = 3.0
+"""how much faster than its average pace a swing passes through contact (at most 3: monotone)"""
 SWING_GAIN = 3.0
 """tangent at a passing key (contact) as a multiple of the slower neighbouring secant; 3 is the
 most a cubic segment starting from rest takes without overshooting"""

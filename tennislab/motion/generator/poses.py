@@ -34,9 +34,9 @@ _LEFT_ARM = FREE_ARM
 
 # Hinge ranges (degrees, right-arm convention) the solver keeps to: a plausible human range.
 RANGES_DEG: dict[str, tuple[tuple[float, float], ...]] = {
-    "Torso": ((-35, 20), (-20, 20), (-35, 35)),
-    "Spine": ((-30, 20), (-15, 15), (-35, 35)),
-    "Chest": ((-25, 20), (-15, 15), (-30, 30)),
+    "Torso": ((-25, 20), (-20, 20), (-35, 35)),
+    "Spine": ((-20, 20), (-15, 15), (-35, 35)),
+    "Chest": ((-15, 20), (-15, 15), (-30, 30)),
     "R_Shoulder": ((-100, 100), (-110, 100), (-70, 150)),
     "R_Elbow": ((-90, 90), (-15, 15), (0, 145)),
     "R_Wrist": ((-40, 40), (-75, 75), (-30, 25)),
@@ -84,7 +84,7 @@ TEMPLATES: dict[str, KeyTemplate] = {
     # Forehand: unit turn to the right, racket back, free arm pointing at the ball.
     "forehand_back": _pose((-55, 10, 0), -45, -8, ((-40, 25, -35), (0, 0, 45), (0, -55, 0)), ((0, 15, 75), (0, 0, 20), (0, 0, 0)), head=(5, 0, 40)),
     "forehand_contact": _pose((5, 12, 0), 10, -10, ((-30, 45, 45), (0, 0, 25), (0, -45, 0)), ((0, 45, 45), (0, 0, 90), (0, 0, 0)), head=(10, 0, -10)),
-    "forehand_follow": _pose((45, 8, 0), 45, -8, ((-60, -25, 115), (0, 0, 110), (0, 0, 0)), ((0, 75, 0), (0, 0, 60), (0, 0, 0)), head=(5, 0, -40)),
+    "forehand_follow": _pose((50, 8, 0), 50, -8, ((10, -25, 120), (0, 0, 110), (0, 0, 0)), ((0, 75, 0), (0, 0, 60), (0, 0, 0)), head=(5, 0, -40)),
     # One-handed backhand: big shoulder turn (~120 deg), free hand on the throat until the swing.
     "backhand1_back": _pose((65, 10, 0), 55, -10, ((0, 45, 110), (0, 0, 40), (0, 10, 0)), ((20, 60, 60), (0, 0, 95), (0, 0, 0)), head=(5, 0, -60), free_hand="throat"),
     "backhand1_contact": _pose((40, 12, 0), 0, -10, ((0, 30, 60), (0, 0, 5), (0, 15, 0)), ((0, 40, -50), (0, 0, 10), (0, 0, 0)), head=(10, 0, -35)),
@@ -92,7 +92,7 @@ TEMPLATES: dict[str, KeyTemplate] = {
     # Two-handed backhand: smaller turn (~85 deg), both hands on the handle throughout.
     "backhand2_back": _pose((55, 10, 0), 30, -10, ((0, 50, 100), (0, 0, 50), (0, 10, 0)), ((0, 55, 20), (0, 0, 60), (0, 0, 0)), head=(5, 0, -45), free_hand="handle"),
     "backhand2_contact": _pose((20, 12, 0), -5, -10, ((0, 40, 55), (0, 0, 20), (0, 10, 0)), ((0, 45, 30), (0, 0, 40), (0, 0, 0)), head=(10, 0, -25), free_hand="handle"),
-    "backhand2_follow": _pose((-15, 8, 0), -35, -5, ((0, -20, 45), (0, 0, 100), (0, 0, 0)), ((0, -10, 80), (0, 0, 100), (0, 0, 0)), head=(0, 0, -10), free_hand="handle"),
+    "backhand2_follow": _pose((-15, 8, 0), -35, -5, ((0, -30, 15), (0, 0, 90), (0, 0, 0)), ((0, -10, 80), (0, 0, 100), (0, 0, 0)), head=(0, 0, -10), free_hand="handle"),
     # Slice: racket high behind the non-dominant shoulder, open face, forward and down through contact.
     "slice_back": _pose((65, 10, 0), 45, -8, ((20, 10, 115), (0, 0, 80), (0, 0, 0)), ((20, 60, 60), (0, 0, 95), (0, 0, 0)), head=(5, 0, -55), free_hand="throat"),
     "slice_contact": _pose((40, 14, 0), 5, -12, ((30, 35, 70), (0, 0, 25), (0, 0, 0)), ((0, 40, -50), (0, 0, 10), (0, 0, 0)), head=(10, 0, -35)),
@@ -102,7 +102,7 @@ TEMPLATES: dict[str, KeyTemplate] = {
     "serve_trophy": _pose((-95, -5, 0), -20, 15, ((-70, -5, -20), (0, 0, 100), (0, -30, 0)), ((0, -95, 10), (0, 0, 0), (0, 0, 0)), side=-10, head=(-10, 0, 60)),
     "serve_drop": _pose((-75, 0, 0), -10, 10, ((-110, -20, 0), (0, 0, 120), (0, -40, 0)), ((0, -40, 40), (0, 0, 60), (0, 0, 0)), side=-8, head=(-15, 0, 45)),
     "serve_contact": _pose((-25, 15, 0), 15, -10, ((0, -95, 20), (0, 0, 5), (0, 20, 0)), ((0, 60, 50), (0, 0, 90), (0, 0, 0)), side=10, head=(-10, 0, 0)),
-    "serve_follow": _pose((25, 30, 0), 35, -25, ((0, 40, 110), (0, 0, 30), (0, 20, 0)), ((0, 70, 20), (0, 0, 60), (0, 0, 0)), head=(5, 0, -20)),
+    "serve_follow": _pose((25, 30, 0), 35, -25, ((60, 40, 110), (0, 0, 30), (0, 20, 0)), ((0, 70, 20), (0, 0, 60), (0, 0, 0)), head=(5, 0, -20)),
 }
 def contact_key(stroke: str, backhand: str) -> str:
     if stroke == "backhand":
@@ -245,6 +245,10 @@ def solve_key_poses(
     left_hand = JOINT_INDEX["L_Hand"]
     wrist = JOINT_INDEX["R_Wrist"]
 
+    # Bending the trunk is dearer than bending the knees (moving the pelvis down) or the arms.
+    prior = torch.full((NUM_JOINTS, 3), 2.0, dtype=dt)
+    prior[[JOINT_INDEX[j] for j in ("Torso", "Spine", "Chest")], 0] = 20.0
+    root_prior = torch.tensor([20.0, 20.0, 5.0], dtype=dt)
     d_angles = torch.zeros_like(angles0, requires_grad=True)
     d_pelvis = torch.zeros_like(pelvis0, requires_grad=True)
     d_root = torch.zeros_like(root0, requires_grad=True)
@@ -271,9 +275,9 @@ def solve_key_poses(
             w_contact * (miss / 0.02) ** 2
             + w_normal * face * 20.0
             + w_hand * (grip / 0.02) ** 2
-            + 2.0 * (d_angles * mask).pow(2).sum((-1, -2))
+            + (prior * (d_angles * mask).pow(2)).sum((-1, -2))
             + 2.0 * d_pelvis.pow(2).sum(-1)
-            + 20.0 * (d_root * root_free).pow(2).sum(-1)
+            + (root_prior * (d_root * root_free).pow(2)).sum(-1)
             + 400.0 * over.pow(2).sum((-1, -2))
             + 1e4 * torch.relu(root[:, 2] - z_max).pow(2)
         ).sum()
