@@ -18,13 +18,14 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
+import torch
 from scipy.spatial.transform import Rotation
 
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, body_scale, joint_offsets
 from tennislab.io import write_text
 from tennislab.motion.clip import MotionClip
-from tennislab.motion.retarget import SourceSkeleton, resample, retarget
+from tennislab.motion.retarget import SourceSkeleton, resample, retarget, tree_forward_kinematics
 
 # Vectors in BVH axes (x left of a character facing +z, y up) -> ours (x right, y forward, z up).
 BVH_TO_OURS = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]])
@@ -69,14 +70,15 @@ class BvhFile:
             out[:, j] = xyzw[:, [3, 0, 1, 2]]
         return out
 
-    def root_positions(self) -> np.ndarray:
-        """(F, 3) root translation in the file's axes (its rest offset where it has no position channels)."""
-        chans, cols = self.channels[0], self.channel_columns()[0]
-        pos = np.tile(self.offsets[0], (len(self.motion), 1))
-        for axis, name in enumerate(_POSITION_CHANNELS):
-            if name in chans:
-                pos[:, axis] = self.motion[:, cols][:, chans.index(name)]
-        return pos
+    def frame_offsets(self) -> np.ndarray:
+        """(F, J, 3) each joint's offset from its parent per frame, in the file's axes: the rest
+        offset, with any position channels taking its place (for the root: its translation)."""
+        out = np.tile(self.offsets, (len(self.motion), 1, 1))
+        for j, (cols, chans) in enumerate(zip(self.channel_columns(), self.channels)):
+            for axis, name in enumerate(_POSITION_CHANNELS):
+                if name in chans:
+                    out[:, j, axis] = self.motion[:, cols][:, chans.index(name)]
+        return out
 
 
 def parse_bvh(text: str, origin: str = "BVH") -> BvhFile:
@@ -334,25 +336,37 @@ def import_bvh(
     except (OSError, UnicodeDecodeError) as err:
         raise UserError(f"cannot read {path} ({err})") from None
     bvh = parse_bvh(text, origin=str(path))
-    file_fps = 1.0 / bvh.frame_time
-    file_fps = float(round(file_fps)) if abs(file_fps - round(file_fps)) < 1e-6 else file_fps
     rotations = _to_our_axes(bvh.local_rotations())
-    root = bvh.root_positions() @ BVH_TO_OURS.T
-    if fps is not None and fps != file_fps:
-        if fps <= 0:
-            raise UserError(f"fps must be positive, got {fps}")
-        root, rotations = resample(np.arange(len(root)) * bvh.frame_time, root, rotations, fps)
-    fps = fps or file_fps
+    offsets = bvh.frame_offsets() @ BVH_TO_OURS.T
     meta = {"name": path.stem, "origin": str(path)}
     order = _own_order(bvh)
     own = None if order is None else _own_shape(bvh.offsets[order] @ BVH_TO_OURS.T)
     if own is not None and shape is None:
-        return MotionClip(fps=fps, root_pos=root, rotations=rotations[:, order], shape=own, source="mocap", meta=meta)
+        root, rotations, fps = _resampled(offsets[:, 0], rotations[:, order], bvh.frame_time, fps)
+        return MotionClip(fps=fps, root_pos=root, rotations=rotations, shape=own, source="mocap", meta=meta)
     joint_map = guess_joint_map(bvh.names, bvh.parents)
     missing = [j for j in ("L_Hip", "R_Hip", "L_Knee", "R_Knee", "L_Ankle", "R_Ankle") if j not in joint_map]
     if missing:
         raise UserError(f"{path}: could not find the joints for {', '.join(missing)} among {', '.join(bvh.names)}")
     skeleton = SourceSkeleton(tuple(bvh.names), tuple(bvh.parents), bvh.offsets @ BVH_TO_OURS.T)
+    # Our pelvis goes where the source's does: below a reference root, or moved by its own channels.
+    positions, _ = tree_forward_kinematics(
+        torch.as_tensor(offsets[:, 0]), torch.as_tensor(rotations), torch.as_tensor(offsets), skeleton.parents
+    )
+    pelvis = positions[:, skeleton.index(joint_map["Pelvis"])].numpy()
+    pelvis, rotations, fps = _resampled(pelvis, rotations, bvh.frame_time, fps)
     chains = [("Torso", "Spine", "Chest")] if "Chest" in joint_map and "Torso" not in joint_map else []
-    return retarget(skeleton, root, rotations, joint_map, fps, shape or BodyShape(), chains, start_xy,
+    return retarget(skeleton, pelvis, rotations, joint_map, fps, shape or BodyShape(), chains, start_xy,
                     source="mocap", meta={**meta, "joint_map": joint_map})
+
+
+def _resampled(root: np.ndarray, rotations: np.ndarray, frame_time: float, fps: Optional[float]) -> tuple[np.ndarray, np.ndarray, float]:
+    """The motion at `fps` (None: the file's own rate, rounded when within 1e-6 of a whole number)."""
+    file_fps = 1.0 / frame_time
+    file_fps = float(round(file_fps)) if abs(file_fps - round(file_fps)) < 1e-6 else file_fps
+    if fps is None or fps == file_fps:
+        return root, rotations, file_fps
+    if fps <= 0:
+        raise UserError(f"fps must be positive, got {fps}")
+    root, rotations = resample(np.arange(len(root)) * frame_time, root, rotations, fps)
+    return root, rotations, fps

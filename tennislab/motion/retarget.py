@@ -62,12 +62,13 @@ class SourceSkeleton:
 
 
 def tree_forward_kinematics(root_pos: torch.Tensor, rotations: torch.Tensor, offsets: torch.Tensor, parents: Sequence[int]) -> tuple[torch.Tensor, torch.Tensor]:
-    """World positions and rotations (..., J, 3/4) of any joint tree (parents before children)."""
+    """World positions and rotations (..., J, 3/4) of any joint tree (parents before children);
+    offsets are (J, 3), or (..., J, 3) where they change per pose."""
     world_rot = [rotations[..., 0, :]]
     world_pos = [root_pos]
     for j in range(1, len(parents)):
         p = parents[j]
-        world_pos.append(world_pos[p] + quat_apply(world_rot[p], offsets[j].expand_as(root_pos)))
+        world_pos.append(world_pos[p] + quat_apply(world_rot[p], offsets[..., j, :]))
         world_rot.append(quat_multiply(world_rot[p], rotations[..., j, :]))
     return torch.stack(world_pos, -2), torch.stack(world_rot, -2)
 
@@ -122,8 +123,8 @@ def retarget(
 ) -> MotionClip:
     """A grounded clip of our skeleton playing the source motion.
 
-    root_pos (T, 3) and rotations (T, J, 4) are the source root position and local rotations, in
-    our axes. `joint_map` maps our joint names to source joint names and must include Pelvis and
+    root_pos (T, 3) is the position of the source joint mapped to our Pelvis and rotations
+    (T, J, 4) the source's local rotations, all in our axes. `joint_map` maps our joint names to source joint names and must include Pelvis and
     both hips and ankles. Each chain in `spine_chains` (ours, parent first) ends at a mapped joint
     whose local rotation is spread evenly over the chain. With `start_xy` the clip is moved over
     the court so that it starts there (a studio's origin means nothing on a court). Extra keyword

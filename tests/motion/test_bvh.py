@@ -5,7 +5,7 @@ import pytest
 
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
-from tennislab.motion.bvh import clip_to_bvh, export_bvh, format_bvh, import_bvh, parse_bvh
+from tennislab.motion.bvh import BvhFile, clip_to_bvh, export_bvh, format_bvh, import_bvh, parse_bvh
 
 
 def _same_rotations(a: np.ndarray, b: np.ndarray) -> float:
@@ -47,7 +47,21 @@ MIXAMO = {
 }
 
 
-def test_foreign_names_channel_order_and_units_are_retargeted(tmp_path, make_clip):
+def _under_reference_root(bvh: BvhFile) -> BvhFile:
+    """The same motion below an extra static root joint that has no channels."""
+    return BvhFile(
+        names=["Reference"] + bvh.names,
+        parents=[-1] + [p + 1 for p in bvh.parents],
+        offsets=np.vstack([np.zeros(3), bvh.offsets]),
+        channels=[[]] + bvh.channels,
+        frame_time=bvh.frame_time,
+        motion=bvh.motion,
+        end_sites={j + 1: v for j, v in bvh.end_sites.items()},
+    )
+
+
+@pytest.mark.parametrize("reference_root", [False, True])
+def test_foreign_names_channel_order_and_units_are_retargeted(tmp_path, make_clip, reference_root):
     clip = make_clip(frames=20)
     clip.rotations[:] = clip.rotations[:1]  # a held random pose at a fixed height: grounding shifts all frames alike
     clip.root_pos[:, 2] = 1.0
@@ -56,9 +70,12 @@ def test_foreign_names_channel_order_and_units_are_retargeted(tmp_path, make_cli
     bvh.offsets *= 100.0  # centimetres
     bvh.motion[:, :3] *= 100.0
     bvh.end_sites = {}
+    if reference_root:
+        bvh = _under_reference_root(bvh)
     (tmp_path / "m.bvh").write_text(format_bvh(bvh))
     back = import_bvh(tmp_path / "m.bvh")
     assert back.meta["joint_map"]["L_Shoulder"] == "LeftArm" and back.meta["joint_map"]["L_Thorax"] == "LeftShoulder"
+    assert back.meta["joint_map"]["Pelvis"] == "Hips"
     ours, theirs = back.joint_positions(), clip.joint_positions()
     shift = ours - theirs
     assert np.abs(shift[..., :2]).max() < 1e-6  # same motion, same proportions...
