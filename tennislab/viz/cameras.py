@@ -9,16 +9,18 @@ Pixel convention (OpenCV's): origin at the top-left pixel, x to the right, y dow
 (col i, row j) *centred* at (i, j). So a court point projecting to (u, v) lands in image[round(v),
 round(u)], and the optical axis hits ((W - 1) / 2, (H - 1) / 2).
 
-The broadcast preset was fitted to the court lines of two real broadcast frames
-(../shared/data/broadcast, 14 line intersections each, rms 0.5-0.7 px): Paris put the camera at
-(0.0, -52.3, 11.6) m with a 12.2 deg vertical field of view, Vienna at (-0.2, -48.5, 13.1) m with
-14.5 deg, both aimed at the ground about 1 m in front of the net on the near side. The preset is
-their mean.
+Broadcast cameras were fitted to frame 10 of each real clip in ../shared/data/broadcast (a
+pinhole with roll through the 14 intersections of the court lines' centres, rms 0.5-0.7 px; the
+fitted roll was under 1 deg and is dropped): BROADCAST_FITS. Paris and Vienna sit 48-52 m behind
+the centre, 11.6-13.1 m up, with a 12-14.5 deg vertical field of view; Rome is closer and wider
+(30 m, 8 m, 27.6 deg). The "broadcast" preset is the mean of Paris and Vienna, the usual
+tour-level framing.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Sequence
 
 import numpy as np
@@ -28,6 +30,12 @@ from tennislab.errors import UserError
 
 Vec3 = tuple[float, float, float]
 
+# (position, target on the ground where the optical axis meets it, vertical fov in degrees)
+BROADCAST_FITS: dict[str, tuple[Vec3, Vec3, float]] = {
+    "paris": ((0.02, -52.28, 11.58), (0.06, -1.28, 0.0), 12.16),
+    "vienna": ((-0.21, -48.48, 13.10), (0.01, -1.03, 0.0), 14.49),
+    "rome": ((-0.05, -29.75, 8.01), (0.07, -5.00, 0.0), 27.55),
+}
 BROADCAST_POSITION: Vec3 = (0.0, -50.4, 12.3)
 BROADCAST_TARGET: Vec3 = (0.0, -1.15, 0.0)
 BROADCAST_FOVY_DEG = 13.3
@@ -103,9 +111,15 @@ def orbit_path(camera: Camera, n_frames: int, sweep_deg: float = 360.0) -> list[
     ]
 
 
-def broadcast_camera() -> Camera:
-    """Behind and above the near baseline, as the main TV camera (fitted to real frames)."""
-    return Camera(BROADCAST_POSITION, BROADCAST_TARGET, BROADCAST_FOVY_DEG)
+def broadcast_camera(clip: str | None = None) -> Camera:
+    """Behind and above the near baseline, as the main TV camera: the camera fitted to one real
+    clip (a key of BROADCAST_FITS), or by default the typical framing (see the module doc)."""
+    if clip is None:
+        return Camera(BROADCAST_POSITION, BROADCAST_TARGET, BROADCAST_FOVY_DEG)
+    try:
+        return Camera(*BROADCAST_FITS[clip])
+    except KeyError:
+        raise UserError(f"no broadcast camera fitted to '{clip}' (choose from {', '.join(BROADCAST_FITS)})") from None
 
 
 def far_end_camera() -> Camera:
@@ -137,6 +151,7 @@ CAMERA_PRESETS = {
     "high": high_camera,
     "orbit": orbit_camera,
     "player": near_player_camera,
+    **{f"broadcast_{clip}": functools.partial(broadcast_camera, clip) for clip in BROADCAST_FITS},
 }
 
 
