@@ -140,15 +140,25 @@ def _ball_positions(clip: MotionClip, before: int, after: int) -> np.ndarray:
     return pos
 
 
+def _held_valid_frames(valid: np.ndarray) -> np.ndarray:
+    """For each frame, the index of the latest valid frame (the first valid one before any)."""
+    if not valid.any():
+        raise UserError("the clip has no valid frames to show")
+    index = np.maximum.accumulate(np.where(valid, np.arange(len(valid)), -1))
+    return np.where(index < 0, int(np.argmax(valid)), index)
+
+
 def clip_qpos(clip: MotionClip, model, layout) -> np.ndarray:
-    """(T, nq) the model's qpos playing `clip` on `layout`'s player (others stay at qpos0)."""
+    """(T, nq) the model's qpos playing `clip` on `layout`'s player (others stay at qpos0);
+    invalid frames hold the last valid pose."""
     import torch
 
     from tennislab.kinematics.fk import rotations_to_joint_angles
 
-    root_quat, angles = rotations_to_joint_angles(torch.as_tensor(clip.rotations))
+    shown = _held_valid_frames(clip.valid)
+    root_quat, angles = rotations_to_joint_angles(torch.as_tensor(clip.rotations[shown]))
     qpos = np.tile(model.qpos0, (clip.num_frames, 1))
-    qpos[:, layout.root_qpos_adr : layout.root_qpos_adr + 3] = clip.root_pos
+    qpos[:, layout.root_qpos_adr : layout.root_qpos_adr + 3] = clip.root_pos[shown]
     qpos[:, layout.root_qpos_adr + 3 : layout.root_qpos_adr + 7] = root_quat.numpy()
     qpos[:, layout.hinge_qpos_adr] = angles.numpy().reshape(clip.num_frames, -1)
     return qpos

@@ -55,9 +55,17 @@ def test_stats_of_a_still_clip_and_bad_paths(tmp_path, make_clip, capsys):
 def test_render_writes_a_video(tmp_path, make_clip):
     clip = make_clip(frames=6)
     clip.rotations[:] = [1.0, 0.0, 0.0, 0.0]
+    clip.valid[[0, 3]] = False
+    clip.rotations[[0, 3]] = np.nan  # lost frames hold the nearest earlier valid pose
     save_clip(tmp_path / "c.npz", clip)
     out = tmp_path / "c.mp4"
     assert main(["motion", "render", str(tmp_path / "c.npz"), "--out", str(out), "--width", "160", "--height", "90", "--no-shadows"]) == 0
     assert out.stat().st_size > 1000
     assert main(["motion", "render", str(tmp_path / "c.npz"), "--out", str(tmp_path / "c.avi")]) == 2
     assert load_clip(tmp_path / "c.npz").num_frames == 6
+
+
+def test_invalid_frames_hold_the_last_valid_pose(make_clip):
+    from tennislab.motion.commands import _held_valid_frames
+
+    np.testing.assert_array_equal(_held_valid_frames(np.array([False, True, False, False, True])), [1, 1, 1, 1, 4])
