@@ -126,9 +126,9 @@ def retarget(
     root_pos (T, 3) is the position of the source joint mapped to our Pelvis and rotations
     (T, J, 4) the source's local rotations, all in our axes. `joint_map` maps our joint names to source joint names and must include Pelvis and
     both hips and ankles. Each chain in `spine_chains` (ours, parent first) ends at a mapped joint
-    whose local rotation is spread evenly over the chain. With `start_xy` the clip is moved over
-    the court so that it starts there (a studio's origin means nothing on a court). Extra keyword
-    arguments go to MotionClip.
+    whose local rotation is spread evenly over the chain. With `start_xy` the clip is placed on the
+    court to start there facing the net (a studio's origin and axes mean nothing on a court).
+    Extra keyword arguments go to MotionClip.
     """
     for required in ("Pelvis", "L_Hip", "R_Hip", "L_Ankle", "R_Ankle"):
         if required not in joint_map:
@@ -170,10 +170,27 @@ def retarget(
         src_rest, skeleton.index(joint_map["L_Hip"]), skeleton.index(joint_map["L_Ankle"])
     )
     root_pos = np.asarray(root_pos, dtype=np.float64) * scale
-    if start_xy is not None:
-        root_pos[:, :2] += np.asarray(start_xy) - root_pos[0, :2]
     clip = MotionClip(fps=fps, root_pos=root_pos, rotations=local.numpy(), shape=shape, **clip_fields)
+    if start_xy is not None:
+        clip = place_on_court(clip, start_xy)
     return ground(clip)
+
+
+def place_on_court(clip: MotionClip, start_xy: tuple[float, float], facing_window_s: float = 0.5) -> MotionClip:
+    """Move and turn the clip about the vertical so that it starts at `start_xy` facing the net
+    (+y). The facing is the mean over the first `facing_window_s` (the pelvis sways in a gait)."""
+    head = clip.slice(0, max(1, min(clip.num_frames, round(facing_window_s * clip.fps)))).joint_positions()
+    right = (head[:, JOINT_INDEX["R_Hip"]] - head[:, JOINT_INDEX["L_Hip"]]).mean(0)
+    forward_angle = np.arctan2(right[0], -right[1])  # up x right = (-right_y, right_x)
+    yaw = np.pi / 2 - forward_angle
+    c, s = np.cos(yaw), np.sin(yaw)
+    turn = np.array([[c, -s], [s, c]])
+    root = clip.root_pos.copy()
+    root[:, :2] = (root[:, :2] - root[0, :2]) @ turn.T + np.asarray(start_xy)
+    rotations = clip.rotations.copy()
+    q_yaw = torch.tensor([np.cos(yaw / 2), 0.0, 0.0, np.sin(yaw / 2)], dtype=torch.float64)
+    rotations[:, 0] = quat_multiply(q_yaw.expand(clip.num_frames, 4), torch.as_tensor(rotations[:, 0])).numpy()
+    return dataclasses.replace(clip, root_pos=root, rotations=rotations)
 
 
 def lowest_body_height(clip: MotionClip) -> np.ndarray:

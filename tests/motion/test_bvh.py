@@ -146,3 +146,19 @@ def test_real_mocap_in_an_i_pose_bvh_matches_the_direct_import(tmp_path):
     via_bvh = import_bvh(tmp_path / "walk.bvh", start_xy=(0.0, -12.0))
     direct = retarget(skeleton, root, rot, dm.JOINT_MAP, 30.0, spine_chains=dm.SPINE_CHAINS, start_xy=(0.0, -12.0))
     assert np.abs(via_bvh.joint_positions() - direct.joint_positions()).max() < 1e-6
+
+
+def test_placed_imports_start_where_asked_facing_the_net(tmp_path, make_clip):
+    clip = make_clip(frames=10)
+    clip.rotations[:] = [1.0, 0.0, 0.0, 0.0]
+    clip.rotations[:, 0] = [np.cos(-np.pi / 4), 0.0, 0.0, np.sin(-np.pi / 4)]  # turned to face +x
+    clip.root_pos[:] = [3.0, 4.0, 1.0] + np.arange(10)[:, None] * [0.05, 0.0, 0.0]  # walking forward (+x)
+    bvh = clip_to_bvh(clip)
+    bvh.names = [MIXAMO[n] for n in bvh.names]
+    (tmp_path / "t.bvh").write_text(format_bvh(bvh))
+    back = import_bvh(tmp_path / "t.bvh", start_xy=(1.0, -12.0))
+    pos = back.joint_positions()
+    right = pos[0, 2] - pos[0, 1]  # R_Hip - L_Hip
+    assert right[0] > 0 and abs(right[1]) < 1e-9  # right hand to +x: facing +y
+    np.testing.assert_allclose(back.root_pos[0, :2], [1.0, -12.0], atol=1e-9)
+    np.testing.assert_allclose(back.root_pos[-1, :2] - back.root_pos[0, :2], [0.0, 0.45], atol=1e-9)  # still walking forward
