@@ -15,7 +15,7 @@ from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
 from tennislab.motion.clip import MotionClip, load_clip
 from tennislab.motion.dataset import MANIFEST_NAME, load_dataset, write_dataset
-from tennislab.motion.deepmimic import DEFAULT_START_XY
+from tennislab.motion.retarget import DEFAULT_START_XY
 
 
 @dataclasses.dataclass

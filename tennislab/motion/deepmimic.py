@@ -19,12 +19,11 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from tennislab.court.geometry import BASELINE_Y
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
 from tennislab.kinematics.rotations import axis_angle_to_quat
 from tennislab.motion.clip import MotionClip
-from tennislab.motion.retarget import SourceSkeleton, resample, retarget
+from tennislab.motion.retarget import DEFAULT_START_XY, SourceSkeleton, resample, retarget
 
 URDF_SCALE = 0.25
 FRAME_JOINTS = (
@@ -43,8 +42,6 @@ JOINT_MAP = {
     "L_Shoulder": "left_shoulder", "L_Elbow": "left_elbow", "L_Wrist": "left_wrist",
 }
 SPINE_CHAINS = (("Torso", "Spine", "Chest"),)
-DEFAULT_START_XY = (0.0, -BASELINE_Y - 1.0)
-"""imported clips start a metre behind the near baseline's centre mark"""
 
 
 def motions_dir() -> Path:
@@ -54,6 +51,11 @@ def motions_dir() -> Path:
     except ImportError:
         raise UserError("DeepMimic clips come with pybullet: pip install 'tennislab[mocap]' (or pip install pybullet)") from None
     return Path(pybullet_data.getDataPath()) / "data" / "motions"
+
+
+def humanoid_urdf() -> Path:
+    """The DeepMimic humanoid's URDF inside the installed pybullet_data."""
+    return motions_dir().parent.parent / "humanoid" / "humanoid.urdf"
 
 
 def available_motions() -> list[str]:
@@ -155,7 +157,7 @@ def load_deepmimic(
         raise UserError(f"DeepMimic motion not found: {path}")
     if fps <= 0 or cycles < 1:
         raise UserError(f"fps must be positive and cycles at least 1, got fps={fps}, cycles={cycles}")
-    skeleton, axes = load_skeleton(motions_dir().parent.parent / "humanoid" / "humanoid.urdf")
+    skeleton, axes = load_skeleton(humanoid_urdf())
     frames, wraps = _parse_frames(path)
     durations = frames[:-1, 0]
     if (durations <= 0).any():

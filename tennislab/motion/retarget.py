@@ -18,6 +18,7 @@ import numpy as np
 import torch
 from scipy.ndimage import maximum_filter1d, uniform_filter1d
 
+from tennislab.court.geometry import BASELINE_Y
 from tennislab.humanoid.skeleton import FOOT_JOINTS, JOINT_INDEX, JOINT_NAMES, NUM_JOINTS, PARENTS, BodyShape, joint_offsets, rest_positions_from_offsets
 from tennislab.kinematics.rotations import (
     axis_angle_to_quat,
@@ -44,6 +45,8 @@ BODY_RADIUS_M = 0.05
 """how far the body surface lies outside a non-foot joint, for keeping rolls and crawls above ground"""
 GROUND_BAND_M = 0.02
 """the ground goes under the densest band of this height among the per-frame lowest points"""
+DEFAULT_START_XY = (0.0, -BASELINE_Y - 1.0)
+"""where imported mocap starts on the court: a metre behind the near baseline's centre mark"""
 LIFT_SMOOTHING_S = 0.1
 """frames that still sink into the ground are lifted, eased in and out over this time"""
 

@@ -128,7 +128,7 @@ def test_real_mocap_in_an_i_pose_bvh_matches_the_direct_import(tmp_path):
     from tennislab.motion.bvh import BVH_TO_OURS, BvhFile, _depth_first
     from tennislab.motion.retarget import retarget
 
-    skeleton, axes = dm.load_skeleton(dm.motions_dir().parent.parent / "humanoid" / "humanoid.urdf")
+    skeleton, axes = dm.load_skeleton(dm.humanoid_urdf())
     frames, _ = dm._parse_frames(dm.motions_dir() / "humanoid3d_walk.txt")
     root, rot = dm._poses(frames, skeleton, axes)
     listed = _depth_first(skeleton.parents)

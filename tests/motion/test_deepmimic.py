@@ -20,7 +20,7 @@ def test_the_wheel_ships_the_expected_clips():
 
 
 def test_retargeted_bones_point_where_the_source_bones_point():
-    skeleton, axes = dm.load_skeleton(dm.motions_dir().parent.parent / "humanoid" / "humanoid.urdf")
+    skeleton, axes = dm.load_skeleton(dm.humanoid_urdf())
     frames, _ = dm._parse_frames(dm.motions_dir() / "humanoid3d_kick.txt")
     root, rot = dm._poses(frames, skeleton, axes)
     src, _ = tree_forward_kinematics(torch.as_tensor(root), torch.as_tensor(rot), torch.as_tensor(skeleton.offsets), skeleton.parents)
