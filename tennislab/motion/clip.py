@@ -114,6 +114,15 @@ class MotionClip:
         )
         return pos.numpy()
 
+    def held_invalid(self) -> "MotionClip":
+        """The clip with each invalid frame showing the latest valid pose (the first valid one
+        before any), for consumers that need a pose every frame (renders, BVH); `valid` is kept."""
+        if not self.valid.any():
+            raise ValueError("the clip has no valid frames")
+        latest = np.maximum.accumulate(np.where(self.valid, np.arange(self.num_frames), -1))
+        shown = np.where(latest < 0, int(np.argmax(self.valid)), latest)
+        return dataclasses.replace(self, root_pos=self.root_pos[shown], rotations=self.rotations[shown], meta=dict(self.meta))
+
     def slice(self, start: int, stop: int) -> "MotionClip":
         """Frames [start, stop) as a new clip, contacts re-indexed."""
         sl = np.s_[start:stop]

@@ -26,6 +26,7 @@ class ImportArgs:
     out: Path
     """dataset folder to write (clips + dataset.json)"""
     fps: float = 30.0
+    """frame rate of the imported clips (the mocap is resampled to it)"""
     cycles: int = 1
     """repeat each looping DeepMimic clip (walk, run, ...) this many times"""
     height_m: Optional[float] = None
@@ -66,6 +67,14 @@ def import_motion(args: ImportArgs) -> None:
     print(f"wrote {len(dataset)} clips, {dataset.duration_s / 60:.2f} min, to {args.out}")
 
 
+def _posed(clip: MotionClip) -> MotionClip:
+    """The clip with a pose in every frame (invalid ones hold the last valid pose)."""
+    try:
+        return clip.held_invalid()
+    except ValueError as err:
+        raise UserError(f"cannot show the clip: {err}") from None
+
+
 @dataclasses.dataclass
 class ExportArgs:
     clip: tyro.conf.Positional[Path]
@@ -75,13 +84,14 @@ class ExportArgs:
 
 
 def export_motion(args: ExportArgs) -> None:
-    """Write a clip as BVH (y up, metres), e.g. to open it in Blender."""
+    """Write a clip as BVH (y up, metres), e.g. to open it in Blender; invalid frames hold the
+    last valid pose (BVH has no validity mask)."""
     from tennislab.motion.bvh import export_bvh
 
     if args.out.suffix.lower() != ".bvh":
         raise UserError(f"output {args.out} must end in .bvh")
     clip = load_clip(args.clip)
-    export_bvh(args.out, clip)
+    export_bvh(args.out, _posed(clip))
     print(f"wrote {clip.num_frames} frames to {args.out}")
 
 
@@ -140,14 +150,6 @@ def _ball_positions(clip: MotionClip, before: int, after: int) -> np.ndarray:
     return pos
 
 
-def _held_valid_frames(valid: np.ndarray) -> np.ndarray:
-    """For each frame, the index of the latest valid frame (the first valid one before any)."""
-    if not valid.any():
-        raise UserError("the clip has no valid frames to show")
-    index = np.maximum.accumulate(np.where(valid, np.arange(len(valid)), -1))
-    return np.where(index < 0, int(np.argmax(valid)), index)
-
-
 def clip_qpos(clip: MotionClip, model, layout) -> np.ndarray:
     """(T, nq) the model's qpos playing `clip` on `layout`'s player (others stay at qpos0);
     invalid frames hold the last valid pose."""
@@ -155,10 +157,10 @@ def clip_qpos(clip: MotionClip, model, layout) -> np.ndarray:
 
     from tennislab.kinematics.fk import rotations_to_joint_angles
 
-    shown = _held_valid_frames(clip.valid)
-    root_quat, angles = rotations_to_joint_angles(torch.as_tensor(clip.rotations[shown]))
+    clip = _posed(clip)
+    root_quat, angles = rotations_to_joint_angles(torch.as_tensor(clip.rotations))
     qpos = np.tile(model.qpos0, (clip.num_frames, 1))
-    qpos[:, layout.root_qpos_adr : layout.root_qpos_adr + 3] = clip.root_pos[shown]
+    qpos[:, layout.root_qpos_adr : layout.root_qpos_adr + 3] = clip.root_pos
     qpos[:, layout.root_qpos_adr + 3 : layout.root_qpos_adr + 7] = root_quat.numpy()
     qpos[:, layout.hinge_qpos_adr] = angles.numpy().reshape(clip.num_frames, -1)
     return qpos

@@ -66,3 +66,12 @@ def test_invalid_clips_are_refused():
         MotionClip(fps=30, root_pos=np.full((2, 3), np.nan), rotations=np.tile([1.0, 0, 0, 0], (2, 24, 1)))
     with pytest.raises(ValueError, match="unknown stroke"):
         MotionClip(fps=30, root_pos=np.zeros((2, 3)), rotations=np.tile([1.0, 0, 0, 0], (2, 24, 1)), contacts=[Contact(0, stroke="lob")])
+
+
+def test_invalid_frames_hold_the_last_valid_pose(make_clip):
+    clip = make_clip(frames=5)
+    clip.valid[:] = [False, True, False, False, True]
+    clip.rotations[~clip.valid] = np.nan
+    held = clip.held_invalid()
+    np.testing.assert_array_equal(held.rotations, clip.rotations[[1, 1, 1, 1, 4]])
+    np.testing.assert_array_equal(held.valid, clip.valid)

@@ -64,8 +64,3 @@ def test_render_writes_a_video(tmp_path, make_clip):
     assert main(["motion", "render", str(tmp_path / "c.npz"), "--out", str(tmp_path / "c.avi")]) == 2
     assert load_clip(tmp_path / "c.npz").num_frames == 6
 
-
-def test_invalid_frames_hold_the_last_valid_pose(make_clip):
-    from tennislab.motion.commands import _held_valid_frames
-
-    np.testing.assert_array_equal(_held_valid_frames(np.array([False, True, False, False, True])), [1, 1, 1, 1, 4])
