@@ -20,10 +20,15 @@ class BallParams:
     """Physical constants of the ball and the air (paper section 8, ITF ball)."""
 
     mass_kg: float = 0.057
+    """ball mass, kg (ITF: 0.056-0.0594)"""
     radius_m: float = 0.0335
+    """ball radius, m (ITF type 2: 0.0327-0.0343)"""
     air_density: float = 1.21
+    """kg/m^3"""
     drag_coefficient: float = 0.55
+    """C_d of eq. 10"""
     gravity: float = 9.81
+    """m/s^2, along -z"""
     inertia_factor: float = 0.55
     """moment of inertia as a fraction of m R^2 (a thick-walled shell; 2/3 for a thin one)"""
 
