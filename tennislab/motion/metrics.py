@@ -62,10 +62,19 @@ def foot_slide_terms(points: Any, contact_height: float = CONTACT_HEIGHT_M) -> t
     return displacement, contact
 
 
+def masked(values: Any, mask: Any) -> Any:
+    """`values` where `mask`, else 0 (NaN in masked-out entries, e.g. lost frames, stays out)."""
+    if isinstance(values, np.ndarray):
+        return np.where(mask, values, 0.0)
+    import torch
+
+    return torch.where(mask, values, torch.zeros_like(values))
+
+
 def foot_sliding(positions: Any, shape: BodyShape = BodyShape(), contact_height: float = CONTACT_HEIGHT_M) -> Any:
     """Mean horizontal slide of grounded sole points per frame, in cm (NaN with no contact)."""
     displacement, contact = foot_slide_terms(sole_points(positions, shape), contact_height)
-    total = (displacement * contact).sum(-1).sum(-1)
+    total = masked(displacement, contact).sum(-1).sum(-1)
     count = contact.sum(-1).sum(-1)
     with np.errstate(invalid="ignore", divide="ignore"):
         return 100.0 * total / count

@@ -13,7 +13,7 @@ from typing import Iterable
 
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import shot_counts, style_code
-from tennislab.motion.metrics import foot_slide_terms, jitter_terms, sole_points
+from tennislab.motion.metrics import foot_slide_terms, jitter_terms, masked, sole_points
 
 
 @dataclasses.dataclass
@@ -57,7 +57,7 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
         if clip.num_frames >= 2:
             displacement, contact = foot_slide_terms(sole_points(pos, clip.shape))
             contact = contact & (valid[1:] & valid[:-1])[:, None]
-            slide_sum += float((displacement * contact).sum())
+            slide_sum += float(masked(displacement, contact).sum())
             contact_count += float(contact.sum())
             pair_count += float(((valid[1:] & valid[:-1]).sum()) * contact.shape[1])
     stats.minutes_by_style = dict(sorted(by_style.items()))

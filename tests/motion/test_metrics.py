@@ -36,3 +36,20 @@ def test_foot_sliding_counts_only_grounded_feet():
     one_foot[:, left, 2] += 0.2  # left foot lifted, right still sliding
     np.testing.assert_allclose(foot_sliding(np.stack([one_foot, pos])), [1.0, 0.0])
     assert float(foot_sliding(torch.as_tensor(glide))) == pytest.approx(1.0)
+
+
+def test_stats_skip_lost_frames_and_pool_clips():
+    from tennislab.motion.clip import MotionClip
+    from tennislab.motion.stats import motion_stats
+
+    still = np.tile([1.0, 0.0, 0.0, 0.0], (20, 24, 1))
+    standing = rest_positions()[0, 2]  # pelvis height with the soles on the ground
+    glide = MotionClip(fps=30, root_pos=np.c_[np.zeros(20), 0.01 * np.arange(20), np.full(20, standing)], rotations=still)
+    lost = MotionClip(fps=30, root_pos=np.tile([0.0, 0.0, standing], (20, 1)), rotations=still.copy())
+    lost.valid[5:8] = False
+    lost.rotations[5:8] = np.nan
+    stats = motion_stats([glide, lost])
+    assert stats.clips == 2 and stats.frames == 40
+    assert np.isfinite(stats.jitter_1e3_m_s3) and stats.jitter_1e3_m_s3 == pytest.approx(0.0, abs=1e-9)
+    # glide slides 1 cm on 19 frame pairs, the still clip 0 cm on its 15 valid pairs
+    assert stats.foot_sliding_cm == pytest.approx(19 / (19 + 15))
