@@ -22,7 +22,8 @@ from tennislab.physics.surface import SURFACES, Surface, sphere_impact
 
 BOUNCE, NET = 0, 1
 EVENT_NAMES = {BOUNCE: "bounce", NET: "net"}
-_SAMPLES = 16      # samples of a substep's path before bisection (a ball moves <= 8 cm per 1 ms substep)
+_SAMPLES = 16      # fewest samples of a substep's path before bisection
+_MAX_SAMPLES = 4096
 _BISECTIONS = 24   # bisections of the first sampled interval that touches: 2^-24 of a substep
 _NEWTON = 6        # Newton iterations on the height cubic for court contacts
 
@@ -97,12 +98,14 @@ def net_normal(pos: np.ndarray, approach_vy: np.ndarray) -> np.ndarray:
     return normal
 
 
-def first_contact(gap_fn, path: HermitePath) -> np.ndarray:
+def first_contact(gap_fn, path: HermitePath, spacing: float) -> np.ndarray:
     """Fraction of the step at which gap_fn(position) first reaches 0 on `path` (NaN if never).
 
-    Samples the path, then bisects the first sampled interval that ends touching.
+    Samples the path no more than `spacing` apart (at least _SAMPLES times), then bisects the
+    first sampled interval that ends touching.
     """
-    grid = np.linspace(0.0, 1.0, _SAMPLES + 1)
+    samples = int(np.clip(np.ceil(path.speed_bound().max(initial=0.0) / spacing), _SAMPLES, _MAX_SAMPLES))
+    grid = np.linspace(0.0, 1.0, samples + 1)
     gaps = gap_fn(path.at(np.broadcast_to(grid, (len(path.h), grid.size))))
     touching = gaps <= 0.0
     hit = touching.any(axis=1)
@@ -194,7 +197,7 @@ class BallFlight:
         if ground.any():
             s_ground[ground] = _ground_contact(path.subset(ground), r)
         if net.any():
-            s_net[net] = first_contact(lambda q: net_gap(q, r), path.subset(net))
+            s_net[net] = first_contact(lambda q: net_gap(q, r), path.subset(net), spacing=r)
         s = np.fmin(s_ground, s_net)
         has = ~np.isnan(s)
         if not has.any():

@@ -31,13 +31,15 @@ def test_ball_into_the_net_stops_on_its_side_and_drops():
     assert ev.vel_after[first_net, 1] < 0 and abs(ev.vel_after[first_net, 1]) < 0.2 * 30
 
 
-@pytest.mark.parametrize("speed, dt", [(80.0, 1 / 30), (80.0, 1 / 120), (20.0, 1 / 120)])
-def test_no_tunnelling_through_the_net_at_any_speed_or_step(speed, dt):
+@pytest.mark.parametrize(
+    "speed, dt, substep_hz", [(80.0, 1 / 30, 1000.0), (80.0, 1 / 120, 1000.0), (20.0, 1 / 120, 1000.0), (80.0, 1 / 30, 30.0)]
+)
+def test_no_tunnelling_through_the_net_at_any_speed_or_step(speed, dt, substep_hz):
     x = np.linspace(-6.0, 6.0, 13)
     n = len(x)
-    pos = np.stack([x, np.full(n, -1.5), np.full(n, 0.6)], 1)
+    pos = np.stack([x, np.linspace(-1.40, -1.55, n), np.full(n, 0.6)], 1)  # varied sample alignment
     vel = np.tile([0.0, speed, 0.0], (n, 1))
-    _, _, _, ev, path = fly(pos, vel, seconds=0.5, dt=dt)
+    _, _, _, ev, path = fly(pos, vel, seconds=0.5, dt=dt, flight=BallFlight(substep_hz=substep_hz))
     assert ev.happened(NET, n).all()
     assert np.all(path[:, :, 1] < 0)
 
