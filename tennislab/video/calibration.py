@@ -34,6 +34,9 @@ class PinholeCamera:
     principal_point: tuple[float, float]
     rotation: np.ndarray
     centre: np.ndarray
+    distortion: float = 0.0
+    """radial division-model coefficient k: undistorted = c + (p - c) / (1 + k r^2), r the distance
+    from the principal point over the half-diagonal (P is the undistorted pinhole; 0 means exact)"""
 
     @property
     def K(self) -> np.ndarray:
@@ -54,7 +57,7 @@ class PinholeCamera:
         cam = (np.asarray(points, dtype=float) - self.centre) @ self.rotation.T
         depth = cam[:, 2:3]
         uv = cam[:, :2] / np.where(depth > 1e-6, depth, np.nan)
-        return uv * self.focal + np.asarray(self.principal_point)
+        return distort(uv * self.focal + np.asarray(self.principal_point), self.principal_point, self.distortion)
 
     def params(self) -> np.ndarray:
         """[log f, rotation vector (3), centre (3)]: the seven numbers the refinement moves."""
@@ -62,9 +65,33 @@ class PinholeCamera:
         return np.concatenate([[np.log(self.focal)], rvec, self.centre])
 
     @classmethod
-    def from_params(cls, params: np.ndarray, principal_point: tuple[float, float]) -> "PinholeCamera":
+    def from_params(cls, params: np.ndarray, principal_point: tuple[float, float], distortion: float = 0.0) -> "PinholeCamera":
         rotation = cv2.Rodrigues(np.asarray(params[1:4], dtype=float))[0]
-        return cls(float(np.exp(params[0])), principal_point, rotation, np.asarray(params[4:7], dtype=float))
+        return cls(float(np.exp(params[0])), principal_point, rotation, np.asarray(params[4:7], dtype=float), float(distortion))
+
+
+def undistort(points: np.ndarray, principal_point: tuple[float, float], k: float) -> np.ndarray:
+    """Division model: pixels (N, 2) as an ideal pinhole would have seen them."""
+    if k == 0.0:
+        return points
+    c = np.asarray(principal_point)
+    d = points - c
+    r2 = (d**2).sum(-1, keepdims=True) / (c @ c)
+    return c + d / (1.0 + k * r2)
+
+
+def distort(points: np.ndarray, principal_point: tuple[float, float], k: float) -> np.ndarray:
+    """Inverse of `undistort` (closed form of the division model's quadratic in the distorted radius)."""
+    if k == 0.0:
+        return points
+    c = np.asarray(principal_point)
+    d = points - c
+    ru = np.sqrt((d**2).sum(-1, keepdims=True) / (c @ c))
+    disc = 1.0 - 4.0 * k * ru**2
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rd = np.where(ru > 1e-12, (1.0 - np.sqrt(disc)) / (2.0 * k * ru), 0.0)
+        scale = np.where(ru > 1e-12, rd / ru, 1.0)
+    return c + d * np.where(disc >= 0, scale, np.nan)
 
 
 def ground_homography(camera: PinholeCamera) -> np.ndarray:
@@ -170,37 +197,46 @@ def refine_camera(
     bands_px: tuple[float, ...] = (12.0, 6.0, 3.0),
     loss_scale_px: float = 1.0,
     fixed_centre: np.ndarray | None = None,
+    fit_distortion: bool = False,
     iterations: int = 8,
 ) -> tuple[PinholeCamera, LineFit]:
     """Iterative closest line: associate white pixels to the nearest projected court line within a
-    shrinking band (twice per band), then solve the camera parameters by robust least squares on the point-to-line
-    distances. With `fixed_centre`, only the focal length and rotation move (a broadcast camera
-    pans and zooms about a fixed head)."""
+    shrinking band (twice per band), then solve the camera parameters by robust least squares on
+    the point-to-line distances. With `fixed_centre`, only the focal length and rotation move (a
+    broadcast camera pans and zooms about a fixed head); with `fit_distortion`, the radial
+    distortion moves too (wide lenses; a broadcast zoom lens has next to none)."""
     pp = camera.principal_point
-    params = camera.params()
+    full = np.concatenate([camera.params(), [camera.distortion]])
     if fixed_centre is not None:
-        params = np.concatenate([params[:4], fixed_centre])
-    n_free = 7 if fixed_centre is None else 4
+        full[4:7] = fixed_centre
+    free_mask = np.ones(8, bool)
+    free_mask[4:7] = fixed_centre is None
+    free_mask[7] = fit_distortion
+    steps = np.concatenate([_FD_STEPS, [1e-4]])[free_mask]
     fit = LineFit(np.zeros((0, 2)), np.zeros(0, dtype=int), np.inf)
     for band in np.repeat(bands_px, 2):  # re-associate once more after each band's first solve
-        index, _ = nearest_line(line_pixels, projected_segments(params, pp), band)
+        ideal = undistort(line_pixels, pp, full[7])
+        index, _ = nearest_line(ideal, projected_segments(full[:7], pp), band)
         keep = index >= 0
         if keep.sum() < 20 or len(np.unique(index[keep])) < 4:
             break
         pts, idx = line_pixels[keep], index[keep]
 
-        def residuals(free: np.ndarray) -> np.ndarray:
-            return _line_residuals(np.concatenate([free, params[n_free:]]), pp, pts, idx)
+        def residuals(free: np.ndarray, base: np.ndarray = full) -> np.ndarray:
+            x = base.copy()
+            x[free_mask] = free
+            return _line_residuals(x[:7], pp, undistort(pts, pp, x[7]), idx)
 
         # A wide band starts far from the lines: its loss is as wide, so distant pixels still pull.
         scale = max(loss_scale_px, band / 4.0)
-        free = _robust_gauss_newton(residuals, params[:n_free], _FD_STEPS[:n_free], scale, iterations)
-        params = np.concatenate([free, params[n_free:]])
+        free = _robust_gauss_newton(residuals, full[free_mask], steps, scale, iterations)
+        full = full.copy()
+        full[free_mask] = free
         res = np.abs(residuals(free))
         inlier = res < 3.0 * max(loss_scale_px, 1.0)
         rms = float(np.sqrt(np.mean(res[inlier] ** 2))) if inlier.any() else np.inf
         fit = LineFit(pts, idx, rms)
-    return PinholeCamera.from_params(params, pp), fit
+    return PinholeCamera.from_params(full[:7], pp, full[7]), fit
 
 
 # Finite-difference steps for [log f, rotation vector, centre (m)]: each moves a pixel by ~0.1.

@@ -28,6 +28,7 @@ from typing import Iterable
 import cv2
 import imageio_ffmpeg
 import numpy as np
+import tyro
 
 from tennislab.config import write_resolved_config
 from tennislab.errors import UserError
@@ -54,8 +55,11 @@ STATUSES = ("detected", "tracked", "no_court")
 @dataclasses.dataclass
 class CameraTrackConfig:
     detection: CourtDetectionConfig = dataclasses.field(default_factory=CourtDetectionConfig)
-    track_bands_px: tuple[float, ...] = (6.0, 3.0)
-    """association bands (px at 1080 lines) when refining from the previous frame's camera"""
+    track_bands_px: tuple[float, ...] = (12.0, 6.0, 3.0)
+    """association bands (px at 1080 lines) when refining from the predicted camera"""
+    recover_bands_px: tuple[float, ...] = (30.0, 12.0, 5.0, 3.0)
+    """wider bands, from the previous camera, tried before a full search when a fast pan or zoom
+    broke the track"""
     track_iterations: int = 4
     lost_retry_every: int = 5
     """once the court has been missing for 3 frames, search only every this many frames (a
@@ -104,12 +108,21 @@ def _frame_fit(fit: CourtFit, status: str, shot: int | None) -> FrameCamera:
     return FrameCamera(fit.camera, status, shot, fit.support, fit.lines_supported, fit.rms_px)
 
 
-def _track_from(camera: PinholeCamera, lines: FrameLines, config: CameraTrackConfig) -> tuple[CourtFit | None, np.ndarray]:
+def _predict(cameras: list[PinholeCamera]) -> PinholeCamera:
+    """Constant-velocity extrapolation of the last two cameras' parameters (pans are smooth)."""
+    if len(cameras) < 2:
+        return cameras[-1]
+    a, b = cameras[-2].params(), cameras[-1].params()
+    return PinholeCamera.from_params(2.0 * b - a, cameras[-1].principal_point, cameras[-1].distortion)
+
+
+def _track_from(camera: PinholeCamera, lines: FrameLines, config: CameraTrackConfig,
+                bands_px: tuple[float, ...] | None = None) -> tuple[CourtFit | None, np.ndarray]:
     """Refine a neighbouring frame's camera on this frame's line pixels; None unless it still fits."""
     s = lines.scale
-    bands = tuple(b * s for b in config.track_bands_px)
+    bands = tuple(b * s for b in (bands_px or config.track_bands_px))
     refined, line_fit = refine_camera(camera, lines.pixels, bands_px=bands, loss_scale_px=max(1.0, s),
-                                      iterations=config.track_iterations)
+                                      fit_distortion=config.detection.fit_distortion, iterations=config.track_iterations)
     fit = evaluate_fit(refined, lines, line_fit.rms_px)
     size = lines.mask.shape[::-1]
     if not (fit_is_good(fit, config.detection) and plausible_camera(refined, size)):
@@ -123,7 +136,7 @@ def track_camera(frames: Iterable[np.ndarray], config: CameraTrackConfig | None 
     config = config or CameraTrackConfig()
     out: list[FrameCamera] = []
     fit_pixels: list[np.ndarray | None] = []
-    previous: PinholeCamera | None = None
+    recent: list[PinholeCamera] = []  # the last two cameras of the current track
     skipped: list[tuple[int, FrameLines]] = []  # lost frames not searched, for tracking back
     lost_for = 0
     shot = -1
@@ -133,12 +146,14 @@ def track_camera(frames: Iterable[np.ndarray], config: CameraTrackConfig | None 
         if (image.shape[1], image.shape[0]) != size:
             raise UserError(f"frame {index} is {image.shape[1]}x{image.shape[0]}, the clip started at {size[0]}x{size[1]}")
         fit, status = None, "tracked"
-        if previous is not None:
+        if recent:
             lines = frame_lines(image, config.detection, coherence=False, max_pixels=config.max_track_pixels)
-            fit, pixels = _track_from(previous, lines, config)
+            fit, pixels = _track_from(_predict(recent), lines, config)
+            if fit is None:
+                fit, pixels = _track_from(recent[-1], lines, config, config.recover_bands_px)
         if fit is None:
             lines = frame_lines(image, config.detection)
-            if previous is None and lost_for >= 3 and lost_for % config.lost_retry_every:
+            if not recent and lost_for >= 3 and lost_for % config.lost_retry_every:
                 skipped.append((index, lines))
                 out.append(FrameCamera(None, "no_court"))
                 fit_pixels.append(None)
@@ -154,7 +169,7 @@ def track_camera(frames: Iterable[np.ndarray], config: CameraTrackConfig | None 
         if fit is None:
             out.append(FrameCamera(None, "no_court"))
             fit_pixels.append(None)
-            previous = None
+            recent = []
             lost_for += 1
             skipped.clear()
             continue
@@ -163,7 +178,8 @@ def track_camera(frames: Iterable[np.ndarray], config: CameraTrackConfig | None 
         if status == "detected" and skipped:
             _track_back(out, fit_pixels, skipped, fit.camera, shot, config)
         skipped.clear()
-        previous, lost_for = fit.camera, 0
+        recent = ([] if status == "detected" else recent[-1:]) + [fit.camera]
+        lost_for = 0
     if size is None:
         raise UserError("the video has no frames")
     if config.fix_camera_centre:
@@ -207,7 +223,7 @@ def _fix_shot_centres(out: list[FrameCamera], fit_pixels: list, config: CameraTr
             frame, pixels = out[i], fit_pixels[i]
             scale = max(1.0, (2 * frame.camera.principal_point[1]) / 1080.0)
             camera, line_fit = refine_camera(frame.camera, pixels, bands_px=(3.0 * scale,), loss_scale_px=scale,
-                                             fixed_centre=centre, iterations=6)
+                                             fixed_centre=centre, fit_distortion=config.detection.fit_distortion, iterations=6)
             if np.isfinite(line_fit.rms_px) and line_fit.rms_px <= 1.5 * max(frame.rms_px or 0.0, 0.5):
                 out[i] = dataclasses.replace(frame, camera=camera, rms_px=line_fit.rms_px)
 
@@ -279,7 +295,7 @@ def calibrate_video(video: str | Path, config: CameraTrackConfig | None = None, 
 
 @dataclasses.dataclass
 class CalibrateArgs:
-    video: Path
+    video: tyro.conf.Positional[Path]
     """broadcast clip (any format ffmpeg reads)"""
     out: Path
     """output folder: camera.json, config.json and, with --overlay, camera_overlay.mp4"""

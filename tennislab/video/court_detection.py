@@ -48,6 +48,9 @@ class CourtDetectionConfig:
     """a fit is accepted when this fraction of the visible court-line samples lands on white"""
     min_lines_supported: int = 5
     """... and at least this many court lines are each at least half supported"""
+    fit_distortion: bool = False
+    """also fit radial lens distortion (wide-angle fixed cameras; a broadcast zoom lens has next to
+    none, and P cannot carry it, so it is off by default)"""
     max_line_pixels: int = 40000
     """line pixels used by the refinement (evenly subsampled beyond this)"""
 
@@ -460,5 +463,6 @@ def detect_court(image: np.ndarray, config: CourtDetectionConfig | None = None,
     if not candidates:
         return None
     best = max(candidates, key=lambda fit: fit.score)
-    camera, line_fit = refine_camera(best.camera, lines.pixels, bands_px=(4 * s, 2.5 * s), loss_scale_px=max(1.0, s))
+    camera, line_fit = refine_camera(best.camera, lines.pixels, bands_px=(6 * s, 3 * s, 2 * s), loss_scale_px=max(1.0, s),
+                                     fit_distortion=config.fit_distortion)
     return evaluate_fit(camera, lines, line_fit.rms_px)
