@@ -6,11 +6,14 @@ Per video: camera per frame -> near-player track (mediapipe Pose on court-guided
 
     DIR/dataset.json              manifest (tennislab.motion.dataset), one clip per video
     DIR/NNNNN_<stem>.npz          MotionClip with keypoints2d (T, 33, 3) and camera (T, 3, 4)
-    DIR/camera.json               per video, per frame: 3x4 projection matrix (court m -> px) or null
+    DIR/camera.json               {"format": "tennislab-camera-set", "version": 1, "videos": {stem: entry}};
+                                  each entry is that video's camera.json (tennislab.video.camera_track
+                                  schema): "P" per frame a 3x4 matrix court metres -> pixels, or null
     DIR/report.json               per video: detection rate, reprojection error, speeds, timings, or the error
     DIR/overlays/<stem>.mp4       court model, keypoints and fitted skeleton drawn on the video
     DIR/config.json               the resolved config and provenance
-    DIR/.cache/<stem>/*.npz       per-stage results; a re-run resumes from the last finished stage
+    DIR/.cache/<stem>/*.npz       per-stage results (camera, track, ik, root); a re-run with the same
+                                  inputs and settings resumes after the last finished stage
 
 A bad video (unreadable, odd frame rate, no court, no player) is reported and skipped; the others go
 on. Final files are staged in a temporary folder and moved into DIR only once every video is done.
@@ -40,6 +43,7 @@ from tennislab.kinematics.fk import forward_kinematics
 from tennislab.kinematics.rotations import quat_to_matrix
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import write_dataset
+from tennislab.video.camera_track import CAMERA_FILE, calibrate_video, save_camera_track
 from tennislab.video.contacts import ClipLabels, ContactConfig, guess_handedness, load_annotations, propose_contacts, wrist_speeds
 from tennislab.video.ik import IKConfig, fit_pose
 from tennislab.video.io import VideoInfo, iter_frames, probe_video
@@ -47,8 +51,8 @@ from tennislab.video.overlay import write_overlay
 from tennislab.video.player_track import TrackConfig, track_near_player
 from tennislab.video.root_trajectory import RootConfig, optimise_root
 
-CAMERA_FILE = "camera.json"
-CAMERA_VERSION = 1
+CAMERA_SET_FORMAT = "tennislab-camera-set"
+CAMERA_SET_VERSION = 1
 KEYPOINT_FORMAT = "mediapipe_pose_33"
 MIN_FPS, MAX_FPS = 10.0, 240.0
 
@@ -80,38 +84,42 @@ class AnnotateArgs:
 # ---------------------------------------------------------------- camera.json
 
 
-def camera_entry(info: VideoInfo, cameras: np.ndarray) -> dict[str, Any]:
-    """One video's camera.json entry: per frame a 3x4 matrix, or None where no court was found."""
-    return {
-        "file": str(info.path), "width": info.width, "height": info.height, "fps": info.fps,
-        "frames": int(len(cameras)),
-        "P": [None if not np.isfinite(P).all() else P.tolist() for P in cameras],
-    }
-
-
 def load_cameras(path: Path, stem: str) -> np.ndarray:
-    """(T, 3, 4) matrices of video `stem` from a camera.json, NaN where null."""
+    """(T, 3, 4) matrices of video `stem` (NaN where null) from a camera file: either one video's
+    camera.json (tennislab calibrate) or an annotate camera set ({"videos": {stem: ...}})."""
     try:
         data = json.loads(Path(path).read_text())
-        entry = data["videos"][stem]
-        mats = [np.full((3, 4), np.nan) if P is None else np.asarray(P, dtype=float).reshape(3, 4) for P in entry["P"]]
     except FileNotFoundError:
         raise UserError(f"camera file not found: {path}") from None
-    except KeyError:
-        raise UserError(f"{path} holds no cameras for video '{stem}'") from None
-    except (OSError, ValueError, TypeError, json.JSONDecodeError) as err:
-        raise UserError(f"{path} is not a readable camera.json ({err})") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise UserError(f"{path} is not a readable camera file ({err})") from None
+    entry = data.get("videos", {}).get(stem) if isinstance(data, dict) and data.get("format") == CAMERA_SET_FORMAT else data
+    if not isinstance(entry, dict) or "P" not in entry:
+        raise UserError(f"{path} holds no cameras for video '{stem}'")
+    try:
+        mats = [np.full((3, 4), np.nan) if P is None else np.asarray(P, dtype=float).reshape(3, 4) for P in entry["P"]]
+    except (TypeError, ValueError) as err:
+        raise UserError(f"{path}: malformed projection matrix for '{stem}' ({err})") from None
     return np.stack(mats) if mats else np.zeros((0, 3, 4))
 
 
-def calibrate_video(path: Path, info: VideoInfo, max_frames: Optional[int]) -> np.ndarray:
-    """Per-frame cameras (T, 3, 4), NaN where the court is not visible, from tennislab.video.camera_track."""
-    try:
-        from tennislab.video import camera_track
-    except ImportError:
-        raise UserError("camera tracking (tennislab.video.camera_track) is not installed; pass --camera FILE") from None
-    track = camera_track.track_camera(iter_frames(path, stop=max_frames), (info.width, info.height))
-    return np.asarray(track, dtype=float).reshape(-1, 3, 4)
+def camera_record(info: VideoInfo, cameras: np.ndarray, camera_json: Path) -> dict[str, Any]:
+    """One video's entry of DIR/camera.json: the calibration's own camera.json when it made these
+    cameras (per-frame focal, centre, status...), else the projection matrices alone."""
+    if camera_json.is_file():
+        data = json.loads(camera_json.read_text())
+        if data.get("n_frames") == len(cameras):
+            return data
+    return {"format": "tennislab-camera", "version": 1, "video": str(info.path), "width": info.width,
+            "height": info.height, "fps": info.fps, "n_frames": int(len(cameras)),
+            "P": [None if not np.isfinite(P).all() else P.tolist() for P in cameras]}
+
+
+def _calibrate(path: Path, max_frames: Optional[int], camera_json: Path) -> np.ndarray:
+    """Track the broadcast camera through the clip; its camera.json goes to `camera_json`."""
+    track = calibrate_video(path, max_frames=max_frames)
+    save_camera_track(camera_json, track)
+    return track.projection_matrices()
 
 
 # ---------------------------------------------------------------- stage cache
@@ -141,7 +149,7 @@ def _cached(path: Path, key: str, compute: Callable[[], dict[str, np.ndarray]]) 
 @dataclasses.dataclass
 class VideoResult:
     clip: MotionClip
-    cameras: np.ndarray
+    camera_record: dict[str, Any]
     info: VideoInfo
     report: dict[str, Any]
 
@@ -169,10 +177,10 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
         return out
 
     cam_key = _key(source_key, str(args.camera))
+    camera_json = cache_dir / CAMERA_FILE
     cameras = stage("camera", cam_key, lambda: {"cameras": (
-        load_cameras(args.camera, path.stem) if args.camera else calibrate_video(path, info, args.max_frames))})["cameras"]
-    if args.max_frames is not None:
-        cameras = cameras[: args.max_frames]
+        load_cameras(args.camera, path.stem) if args.camera else _calibrate(path, args.max_frames, camera_json))})["cameras"]
+    cameras = _fit_length(cameras, info.n_frames if args.max_frames is None else min(info.n_frames, args.max_frames))
     has_cam = np.isfinite(cameras.reshape(len(cameras), -1)).all(axis=1)
     if not has_cam.any():
         raise UserError(f"{path}: no court found in any frame")
@@ -196,7 +204,11 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
     joints = _joint_positions(root["root_pos"], root["rotations"], shape)
     speeds = wrist_speeds(joints, info.fps)
     labels = labels or ClipLabels()
-    handedness = labels.handedness or guess_handedness(speeds, valid)
+    if labels.handedness is not None:
+        handedness, handedness_from = labels.handedness, "annotation"
+    else:
+        handedness, guessed = guess_handedness(speeds, valid)
+        handedness_from = "wrist speed" if guessed else "default"
     if labels.contacts is not None:
         contacts, contacts_source = [c for c in labels.contacts if 0 <= c.frame < len(cameras)], "annotation"
     else:
@@ -215,7 +227,7 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
         "root_speed_mps_p95": _rounded(np.percentile(root_speed[valid], 95)),
         "root_x_range": [_rounded(v) for v in _span(root["root_pos"][valid, 0])],
         "root_y_range": [_rounded(v) for v in _span(root["root_pos"][valid, 1])],
-        "handedness": handedness, "contacts": [c.frame for c in contacts], "contacts_source": contacts_source,
+        "handedness": handedness, "handedness_source": handedness_from, "contacts": [c.frame for c in contacts], "contacts_source": contacts_source,
         "seconds": timings,
     }
     clip = MotionClip(
@@ -223,7 +235,7 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
         player=labels.player or "unknown", handedness=handedness, backhand=labels.backhand or "two",
         contacts=contacts, valid=valid, keypoints2d=track["keypoints2d"], camera=cameras,
         meta={"name": path.stem, "video": str(path), "keypoints": KEYPOINT_FORMAT, "contacts_source": contacts_source,
-              "backhand_labelled": labels.backhand is not None, "handedness_labelled": labels.handedness is not None,
+              "backhand_labelled": labels.backhand is not None, "handedness_source": handedness_from,
               "detection_rate": report["detection_rate"], "reprojection_px_median": report["reprojection_px_median"]},
     )
     if args.overlay:
@@ -231,7 +243,14 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
         write_overlay(args.out / "overlays" / f"{path.stem}.mp4", iter_frames(path, stop=len(cameras)), info.fps,
                       cameras, track["keypoints2d"], joints, valid)
         timings["overlay"] = round(time.perf_counter() - t0, 3)
-    return VideoResult(clip, cameras, info, report)
+    return VideoResult(clip, camera_record(info, cameras, camera_json), info, report)
+
+
+def _fit_length(cameras: np.ndarray, n: int) -> np.ndarray:
+    """Cameras cut or NaN-padded to the video's n frames (a camera file may cover more or fewer)."""
+    out = np.full((n, 3, 4), np.nan)
+    out[: min(n, len(cameras))] = cameras[:n]
+    return out
 
 
 def _span(x: np.ndarray) -> tuple[float, float]:
@@ -279,8 +298,8 @@ def run(args: AnnotateArgs) -> None:
     stage_dir = Path(tempfile.mkdtemp(prefix=".staging-", dir=args.out))
     try:
         write_dataset(stage_dir, (r.clip for r in results), info={"command": "tennislab annotate", "videos": [str(p) for p in args.videos]})
-        write_json(stage_dir / CAMERA_FILE, {"camera_version": CAMERA_VERSION,
-                                             "videos": {r.info.path.stem: camera_entry(r.info, r.cameras) for r in results}})
+        write_json(stage_dir / CAMERA_FILE, {"format": CAMERA_SET_FORMAT, "version": CAMERA_SET_VERSION,
+                                             "videos": {r.info.path.stem: r.camera_record for r in results}})
         write_json(stage_dir / "report.json", {"videos": {r.info.path.stem: r.report for r in results}, "failed": failures})
         write_resolved_config(args, stage_dir)
         _publish(stage_dir, args.out)

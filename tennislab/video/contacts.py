@@ -148,13 +148,16 @@ def wrist_speeds(joint_positions: np.ndarray, fps: float) -> np.ndarray:
     return np.linalg.norm(np.gradient(wrists, axis=0), axis=-1) * fps
 
 
-def guess_handedness(speeds: np.ndarray, valid: np.ndarray) -> str:
-    """'right' or 'left': the arm whose wrist moves faster at its fastest moments swings the racket."""
+def guess_handedness(speeds: np.ndarray, valid: np.ndarray, margin: float = 1.25) -> tuple[str, bool]:
+    """(handedness, guessed): the arm whose wrist is clearly faster at its fastest moments swings the
+    racket; without a clear winner (noise, two-handed strokes) 'right', the common case, unguessed."""
     s = speeds[valid]
     if len(s) == 0:
-        return "right"
+        return "right", False
     top = np.sort(s, axis=0)[-max(1, len(s) // 20):].mean(axis=0)
-    return "left" if top[0] > top[1] else "right"
+    if top[0] > margin * top[1]:
+        return "left", True
+    return "right", bool(top[1] > margin * top[0])
 
 
 def _stroke_at(joint_positions: np.ndarray, root_rotations: np.ndarray, frame: int, handedness: str) -> str:

@@ -49,8 +49,8 @@ _UNOBSERVED = ("Torso", "Spine", "Chest", "Neck", "L_Thorax", "R_Thorax", "Head"
 
 @dataclasses.dataclass(frozen=True)
 class IKConfig:
-    iterations: int = 300
-    learning_rate: float = 0.05
+    iterations: int = 200
+    learning_rate: float = 0.07
     smooth_weight: float = 2.0
     """weight of squared joint-angle accelerations (radians per frame^2)"""
     velocity_weight: float = 0.2

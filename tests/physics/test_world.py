@@ -90,3 +90,12 @@ def test_step_is_batched_and_independent_per_ball():
     for i in range(6):
         rows = np.nonzero((together.ball == i) & (together.kind == BOUNCE))[0]
         assert (np.isnan(t[i]) and not len(rows)) or t[i] == together.t[rows[0]]
+
+
+def test_a_non_finite_ball_stays_in_its_row():
+    pos = np.array([[0.0, -5.0, 1.0], [np.nan, 0.0, 1.0], [0.0, -3.0, 0.5]])
+    vel = np.array([[0.0, 5.0, -5.0], [0.0, 1.0, 0.0], [0.0, 30.0, 0.0]])
+    clean = fly(pos[[0, 2]], vel[[0, 2]], seconds=0.5)
+    mixed = fly(pos, vel, seconds=0.5)
+    np.testing.assert_array_equal(mixed[0][[0, 2]], clean[0])
+    assert np.isnan(mixed[0][1, 0])
