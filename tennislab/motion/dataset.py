@@ -17,6 +17,8 @@ from __future__ import annotations
 import dataclasses
 import json
 import re
+import shutil
+import tempfile
 from collections import Counter
 from pathlib import Path
 from typing import Any, Iterable, Iterator, Optional
@@ -113,28 +115,37 @@ def _file_name(index: int, clip: MotionClip) -> str:
 
 
 def write_dataset(out_dir: str | Path, clips: Iterable[MotionClip], info: Optional[dict[str, Any]] = None) -> Dataset:
-    """Save each clip (streamed: `clips` may be a generator) and then the manifest, atomically.
+    """Save each clip (streamed: `clips` may be a generator) and the manifest, all or nothing.
 
-    File names come from the clip's index and `clip.meta["name"]` (or its source). The manifest
-    is written last, so an interrupted run never leaves a manifest naming missing clips. A folder
-    that already holds files is refused: a dataset is written whole, never merged into another.
+    Everything is written into a hidden sibling folder that takes `out_dir`'s place in one rename
+    at the end, so a failed or interrupted run leaves no partial dataset. File names come from the
+    clip's index and `clip.meta["name"]` (or its source). An `out_dir` that already holds files is
+    refused: a dataset is written whole, never merged into another.
     """
     root = Path(out_dir)
     if root.exists() and not root.is_dir():
         raise UserError(f"dataset output {root} exists and is not a folder")
     if root.is_dir() and any(root.iterdir()):
         raise UserError(f"dataset output {root} is not empty; choose a new folder")
-    root.mkdir(parents=True, exist_ok=True)
-    entries = []
-    for i, clip in enumerate(clips):
-        name = _file_name(i, clip)
-        save_clip(root / name, clip)
-        entries.append(DatasetEntry.of_clip(name, clip))
-    info = dict(info or {})
-    write_json(
-        root / MANIFEST_NAME,
-        {"dataset_version": DATASET_VERSION, "info": info, "clips": [dataclasses.asdict(e) for e in entries]},
-    )
+    root.parent.mkdir(parents=True, exist_ok=True)
+    staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
+    try:
+        entries = []
+        for i, clip in enumerate(clips):
+            name = _file_name(i, clip)
+            save_clip(staging / name, clip)
+            entries.append(DatasetEntry.of_clip(name, clip))
+        info = dict(info or {})
+        write_json(
+            staging / MANIFEST_NAME,
+            {"dataset_version": DATASET_VERSION, "info": info, "clips": [dataclasses.asdict(e) for e in entries]},
+        )
+        if root.is_dir():
+            root.rmdir()  # empty (checked above); a rename cannot replace it on every platform
+        staging.rename(root)
+    finally:
+        if staging.exists():
+            shutil.rmtree(staging)
     return Dataset(root, entries, info)
 
 

@@ -44,3 +44,15 @@ def test_missing_clip_file_is_a_user_error(tmp_path, make_clip):
         load_dataset(tmp_path / "nowhere")
     with pytest.raises(UserError, match="not empty"):
         write_dataset(tmp_path, [make_clip()])
+
+
+def test_a_failed_write_leaves_nothing_behind(tmp_path, make_clip):
+    def clips():
+        yield make_clip(0)
+        raise UserError("source went away")
+
+    with pytest.raises(UserError, match="went away"):
+        write_dataset(tmp_path / "ds", clips())
+    assert list(tmp_path.iterdir()) == []
+    (tmp_path / "empty").mkdir()
+    assert len(write_dataset(tmp_path / "empty", [make_clip()])) == 1  # an empty folder is fine
