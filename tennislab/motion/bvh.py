@@ -210,8 +210,10 @@ def _depth_first(parents: list[int] | tuple[int, ...]) -> list[int]:
 
 def clip_to_bvh(clip: MotionClip, order: str = EXPORT_ORDER) -> BvhFile:
     """Our skeleton playing `clip`, in BVH axes and metres, rotation channels in `order` (e.g. "ZXY").
-    Joints are listed depth first, as the hierarchy and the motion columns must be."""
+    Joints are listed depth first, as the hierarchy and the motion columns must be. BVH has no
+    validity mask: invalid frames hold the last valid pose."""
     clip.validate()
+    clip = clip.held_invalid()
     listed = _depth_first(PARENTS)
     rot_channels = [f"{axis}rotation" for axis in order]
     channels = [list(_POSITION_CHANNELS) + rot_channels] + [rot_channels] * (NUM_JOINTS - 1)

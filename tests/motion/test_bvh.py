@@ -28,6 +28,15 @@ def test_own_export_round_trips_exactly(tmp_path, make_clip):
     assert text.startswith("HIERARCHY\nROOT Pelvis") and "End Site" in text
 
 
+def test_lost_frames_are_exported_as_held_poses(tmp_path, make_clip):
+    clip = make_clip(frames=6)
+    clip.valid[2] = False
+    clip.rotations[2] = np.nan
+    export_bvh(tmp_path / "h.bvh", clip)
+    assert "nan" not in (tmp_path / "h.bvh").read_text()
+    assert _same_rotations(import_bvh(tmp_path / "h.bvh").rotations[2], clip.rotations[1]) < 1e-6
+
+
 def test_gimbal_lock_poses_round_trip(tmp_path, make_clip):
     clip = make_clip(frames=4)
     half = np.sqrt(0.5)
