@@ -194,6 +194,6 @@ def fit_pose(world_landmarks: np.ndarray, keypoints2d: np.ndarray, cameras: np.n
         angle = torch.arccos(cos)
         w = seg_weight
         err = (w * angle).sum(1) / w.sum(1).clamp_min(1e-9)
-    err = err.numpy()
+    err = err.double().numpy()
     err[~usable] = np.nan
-    return IKResult(rotations=rot.numpy(), direction_error=err)
+    return IKResult(rotations=rot.double().numpy(), direction_error=err)
