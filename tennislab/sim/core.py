@@ -375,25 +375,30 @@ class BatchedSim:
         self._racket_quat[unknown] = first_quat[unknown]
         self._racket_known[:] = True
         play = np.flatnonzero(self._ball_in_play) if self.flight is not None else np.zeros(0, dtype=int)
-        for j in range(k):
-            if len(play):
-                pos, quat = self._racket_pose(j)
-                start = (self._ball_pos[play], self._ball_vel[play], self._ball_spin[play])
-                end_pos, end_vel, end_spin, events = self.flight.step(*start, self.cfg.dt)
-                bounced[play[events.happened(BOUNCE, len(play))]] = True
-                hit_net[play[events.happened(NET, len(play))]] = True
-                for r in range(len(self.rackets)):
-                    hit = self._racket_test(j, r, play, start, (end_pos, end_vel, end_spin), pos[play, r], quat[play, r])
-                    racket_hit[play[hit], r] = True
-                self._ball_pos[play], self._ball_vel[play], self._ball_spin[play] = end_pos, end_vel, end_spin
+        for j in range(k if len(play) else 0):
+            pos, quat = self._racket_pose(j)
+            start = (self._ball_pos[play], self._ball_vel[play], self._ball_spin[play])
+            end_pos, end_vel, end_spin, events = self.flight.step(*start, self.cfg.dt)
+            bounced[play[events.happened(BOUNCE, len(play))]] = True
+            hit_net[play[events.happened(NET, len(play))]] = True
+            hit_now = np.zeros(len(play), dtype=bool)
+            for r in range(len(self.rackets)):
+                end = (end_pos, end_vel, end_spin)
+                hit = self._racket_test(j, r, play, start, end, pos[play, r], quat[play, r], skip=hit_now)
+                racket_hit[play[hit], r] = True
+                hit_now |= hit
+            self._ball_pos[play], self._ball_vel[play], self._ball_spin[play] = end_pos, end_vel, end_spin
             # Read the poses after the tests: a hit rolls its world again from substep j + 1 on.
             self._racket_pos, self._racket_quat = self._racket_pose(j)
+        if not len(play):
+            self._racket_pos, self._racket_quat = self._racket_pose(k - 1)
         self._retire_resting_balls()
         return racket_hit, bounced, hit_net
 
-    def _racket_test(self, substep, r, play, start, end, head_pos, head_quat) -> np.ndarray:
-        """Swept test of racket r against the balls in play over one step; applies hits in place
-        (to `end` and, through a re-roll, to the racket). Returns the (len(play),) hit mask."""
+    def _racket_test(self, substep, r, play, start, end, head_pos, head_quat, skip) -> np.ndarray:
+        """Swept test of racket r against the balls in play (but those in `skip`, already hit this
+        step) over one step; applies hits in place (to `end` and, through a re-roll, to the
+        racket). Returns the (len(play),) hit mask."""
         probe = self.rackets[r]
         prev_pos, prev_quat = self._racket_pos[play, r], self._racket_quat[play, r]
         p0, v0, w0 = start
@@ -401,7 +406,7 @@ class BatchedSim:
         # Broad phase in numpy, so that a step with every ball far from its racket costs little.
         reach = probe.head.radius_m + probe.head.thickness_m + self.flight.params.radius_m + 0.05
         travel = np.linalg.norm(p1 - p0, axis=1) + np.linalg.norm(head_pos - prev_pos, axis=1)
-        near = np.flatnonzero(np.linalg.norm(p0 - prev_pos, axis=1) <= reach + travel)
+        near = np.flatnonzero((np.linalg.norm(p0 - prev_pos, axis=1) <= reach + travel) & ~skip)
         hit = np.zeros(len(play), dtype=bool)
         if not len(near):
             return hit
@@ -426,7 +431,10 @@ class BatchedSim:
         self._ball_in_play &= ~(on_ground & still)
 
     def launch_ball(self, mask: np.ndarray, pos: np.ndarray, vel: np.ndarray, spin: np.ndarray) -> None:
-        """Put a ball in play in the worlds of `mask` (one row each, or one row for all)."""
+        """Put a ball in play in the worlds of `mask` (one row each, or one row for all).
+
+        The ball's clock runs one physics step behind the bodies (module docstring): the state
+        given is the ball's at time - dt, and the next step flies it from there."""
         if self.flight is None:
             raise ValueError("this simulation was built without a ball (flight=None)")
         mask = self._check_mask(mask)

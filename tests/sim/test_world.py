@@ -41,23 +41,25 @@ def test_world_options_reach_the_model(two_player_world):
     assert (model.jnt_type == mujoco.mjtJoint.mjJNT_FREE).sum() == 2
 
 
-def test_ball_fired_at_the_racket_face_is_hit_and_pushes_the_racket():
-    """The humanoid's racket in the loop: a ball thrown at the face bounces off it, and the racket
-    of that world (and only that world) feels the impact."""
+def test_ball_fired_at_the_far_racket_face_is_hit_and_pushes_that_racket():
+    """Two players' rackets in the loop: a ball thrown at the far player's face bounces off it, and
+    that racket, in that world only, feels the impact."""
     cfg = SimConfig(num_worlds=2, physics_hz=360, nthread=2)
-    sim, layouts = make_sim([HumanoidConfig()], cfg)
+    sim, layouts = make_sim([HumanoidConfig(), HumanoidConfig()], cfg)
     with sim:
         data = mujoco.MjData(sim.model)
         mujoco.mj_forward(sim.model, data)
-        site = layouts[0].racket_head_site_id
+        site = layouts[1].racket_head_site_id
         centre, normal = data.site_xpos[site].copy(), data.site_xmat[site].reshape(3, 3)[:, 2].copy()
         sim.launch_ball(np.array([True, False]), centre + 0.4 * normal, -20.0 * normal, np.zeros(3))
         hold = np.zeros((2, sim.model.nu))
-        hold[:, layouts[0].pd_actuator_ids] = sim.model.qpos0[layouts[0].hinge_qpos_adr]
+        for layout in layouts:
+            hold[:, layout.pd_actuator_ids] = sim.model.qpos0[layout.hinge_qpos_adr]
         info = sim.step(hold)
         state = sim.get_state()
-    assert info.racket_hit[:, 0].tolist() == [True, False]
+    assert info.racket_hit.tolist() == [[False, True], [False, False]]
     assert state.ball_vel[0] @ normal > 5.0, "the ball must come back off the face"
-    # The reaction pushes world 0's racket back along -normal relative to the ball-free world 1.
-    pushed = (state.racket_pos[0, 0] - state.racket_pos[1, 0]) @ normal
+    # The reaction pushes world 0's far racket back along -normal relative to the ball-free world 1.
+    pushed = (state.racket_pos[0, 1] - state.racket_pos[1, 1]) @ normal
     assert pushed < -1e-5
+    np.testing.assert_allclose(state.racket_pos[0, 0], state.racket_pos[1, 0], atol=1e-12)
