@@ -111,4 +111,5 @@ def ball(args: BenchBallArgs) -> None:
             for key, value in extras.get(name, {}).items():
                 print(f"  {key}: {value:.3g}")
     if args.json:
-        print(json.dumps({"benchmark": "ball", "machine": benchmark.machine_description(), "balls": n, "groups": results}, indent=2))
+        machine = benchmark.machine_description()
+        print(json.dumps({"benchmark": "ball", "machine": machine, "balls": n, "groups": results}, indent=2))

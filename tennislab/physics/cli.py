@@ -54,13 +54,15 @@ def _check(args: BallArgs) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
             raise UserError(f"--{name} must be a positive number, got {value}")
     if args.seconds / args.dt > MAX_SAMPLES:
         raise UserError(f"--seconds / --dt gives more than {MAX_SAMPLES} samples: use a larger --dt")
+    may_be_zero = ("air_density", "drag_coefficient")  # a vacuum is a valid experiment
     for field in dataclasses.fields(BallParams):
         value = getattr(args.params, field.name)
-        if not (math.isfinite(value) and (value > 0.0 or field.name in ("air_density", "drag_coefficient") and value == 0.0)):
+        if not (math.isfinite(value) and (value > 0.0 or value == 0.0 and field.name in may_be_zero)):
             raise UserError(f"--params.{field.name.replace('_', '-')} must be a positive number, got {value}")
     if pos[2] < args.params.radius_m:
         raise UserError(
-            f"the ball is below the ground: centre height {pos[2]:g} m is less than its radius {args.params.radius_m:g} m"
+            f"the ball is below the ground: centre height {pos[2]:g} m is less than its radius "
+            f"{args.params.radius_m:g} m"
         )
     return pos, vel, spin
 
@@ -91,7 +93,8 @@ def simulate(args: BallArgs) -> dict:
         "dt": args.dt,
         "events": events,
         "trajectory": [
-            {"t": float(t), "pos": s[0].tolist(), "vel": s[1].tolist(), "spin": s[2].tolist()} for t, s in zip(times, samples)
+            {"t": float(t), "pos": s[0].tolist(), "vel": s[1].tolist(), "spin": s[2].tolist()}
+            for t, s in zip(times, samples)
         ],
     }
 
@@ -107,7 +110,9 @@ def _summary(result: dict) -> str:
     for e in events[:6]:
         x, y, _ = e["pos"]
         speed = (np.linalg.norm(e["vel_before"]), np.linalg.norm(e["vel_after"]))
-        lines.append(f"  {e['type']:<6} t={e['t']:.3f} s at x={x:+.2f} y={y:+.2f} m, speed {speed[0]:.1f} -> {speed[1]:.1f} m/s")
+        lines.append(
+            f"  {e['type']:<6} t={e['t']:.3f} s at x={x:+.2f} y={y:+.2f} m, speed {speed[0]:.1f} -> {speed[1]:.1f} m/s"
+        )
     if len(events) > 6:
         lines.append(f"  ... {len(events) - 6} more")
     end = traj[-1]

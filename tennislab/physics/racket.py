@@ -11,6 +11,9 @@ gap can shrink, so it can never jump past a contact, whichever face or rim is me
 fast the head moves and turns. At that time the ball gets the impulse of surface.sphere_impact
 (restitution 0.9, friction 0.8, against the head's velocity at the contact point), which also
 spins it, and flies the rest of the step.
+
+Limits: a ball that also bounced on the court within the same step is tested along the smooth
+cubic between its end states; the rest of the step after a hit is pure flight.
 """
 
 from __future__ import annotations
@@ -43,6 +46,7 @@ class RacketHead:
     contact_tolerance_m: float = 1e-4
     """a gap below this counts as touching"""
     max_iterations: int = 400
+    """cap on advancement steps; only near misses within ~1 mm of the head take more than ~50"""
 
 
 @dataclasses.dataclass
@@ -146,8 +150,10 @@ def swept_racket_hit(
     The ball's states at the step's start and end come from its flight (BallFlight.step); head
     poses are centres (N, 3) and wxyz quaternions (N, 4) at the same two times.
     """
-    arrays = [np.asarray(a, dtype=np.float64) for a in (ball_pos0, ball_vel0, ball_pos1, ball_vel1, ball_spin, head_pos0, head_pos1)]
-    p0, v0, p1, v1, spin, c0, c1 = arrays
+    p0, v0, p1, v1, spin, c0, c1 = (
+        np.asarray(a, dtype=np.float64)
+        for a in (ball_pos0, ball_vel0, ball_pos1, ball_vel1, ball_spin, head_pos0, head_pos1)
+    )
     n = len(p0)
     path = HermitePath.between(p0, v0, p1, v1, dt)
     motion = _HeadMotion(c0, head_quat0, c1, head_quat1)

@@ -67,7 +67,7 @@ def test_flight_and_bounces_match_solve_ivp_within_1_cm(spin):
     bounces, t = [], 0.0
     while len(bounces) < 2 and t < 6:
         pos, vel, sp, ev = flight.step(pos, vel, sp, 1 / 120)
-        bounces += [(t + ev.t[i], ev.pos[i], ev.vel_after[i], ev.spin_after[i]) for i in range(len(ev.t)) if ev.kind[i] == BOUNCE]
+        bounces += [(t + ev.t[i], ev.pos[i]) for i in range(len(ev.t)) if ev.kind[i] == BOUNCE]
         t += 1 / 120
     # First bounce from the launch, second from the reference's own post-bounce state.
     t1, y1 = _reference_bounce(p0, v0, w)

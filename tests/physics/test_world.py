@@ -32,7 +32,8 @@ def test_ball_into_the_net_stops_on_its_side_and_drops():
 
 
 @pytest.mark.parametrize(
-    "speed, dt, substep_hz", [(80.0, 1 / 30, 1000.0), (80.0, 1 / 120, 1000.0), (20.0, 1 / 120, 1000.0), (80.0, 1 / 30, 30.0)]
+    "speed, dt, substep_hz",
+    [(80.0, 1 / 30, 1000.0), (80.0, 1 / 120, 1000.0), (20.0, 1 / 120, 1000.0), (80.0, 1 / 30, 30.0)],
 )
 def test_no_tunnelling_through_the_net_at_any_speed_or_step(speed, dt, substep_hz):
     x = np.linspace(-6.0, 6.0, 13)
