@@ -56,3 +56,14 @@ def test_cycles_continue_the_walk_forward():
     assert step.max() < 2 * np.median(step)  # no jump at the seams
     with pytest.raises(UserError, match="does not loop"):
         _clip("kick", cycles=2)
+
+
+def test_every_shipped_clip_imports_onto_the_court():
+    for name in dm.available_motions():
+        clip = _clip(name)
+        lowest = lowest_body_height(clip)
+        assert np.isfinite(clip.rotations).all() and np.isfinite(clip.root_pos).all(), name
+        assert -1e-6 < lowest.min() < 0.01, name  # touches the court, never sinks into it
+        head = clip.joint_positions()[:, 15, 2]
+        assert head.max() > (0.3 if name == "crawl" else 1.4), name  # standing up at some point (the crawl crawls)
+        np.testing.assert_allclose(clip.root_pos[0, :2], dm.DEFAULT_START_XY, atol=1e-9)
