@@ -36,10 +36,19 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "render": ("tennislab.motion.commands:render", "MP4 of the humanoid playing a clip kinematically on the court"),
         "stats": ("tennislab.motion.commands:stats", "minutes, clips, shots by stroke, jitter and foot sliding of a dataset"),
     }),
+    "embed": ("motion embedding: train, sample", {
+        "train": ("tennislab.embedding.train:run", "train a motion VAE (with motion phase) on a motion dataset of one player style"),
+        "sample": ("tennislab.embedding.commands:sample", "roll a trained motion VAE out from a ready pose into a motion clip (.npz) or video (.mp4)"),
+    }),
+    "imitate": ("low-level imitation policy: train, correct", {
+        "train": ("tennislab.imitation.train:run", "PPO-train the physics tracker (stage pretrain on mocap, finetune on tennis); resumable"),
+        "correct": ("tennislab.imitation.correct:run", "run a policy on every clip of a dataset; write the simulated motion (source=corrected)"),
+    }),
     "bench": ("run a benchmark; figures as ratios measured in one run", {
         "ball": ("tennislab.physics.bench:ball", "ball flight, forecasts of 4,096 balls and the swept racket test"),
         "sim": ("tennislab.sim.bench:run", "batched simulation: policy samples/s at 30 Hz beside the raw mujoco.rollout bound"),
         "sim-stability": ("tennislab.sim.bench:stability", "random PD targets over many 10 s episodes; count unstable worlds"),
+        "embed": ("tennislab.embedding.bench:run", "motion VAE decoding: frames/s for 4,096 characters at once"),
     }),
 }
 

@@ -1,0 +1,106 @@
+"""The conditional motion VAE (Ling et al. 2020, as the paper adapts it in section 6).
+
+Encoder q(z | x_t, x_{t-1}): an ELU MLP. Decoder p(x_t, phase_t | z, x_{t-1}): a mixture of
+experts whose gating network (a 64-64 ELU MLP of z and x_{t-1}) blends the experts' layers
+(MANN-style); z is fed to every decoder layer, so the decoder cannot learn to ignore it by
+burying it under the pose. All poses are normalised features (features.py); the decoder's output
+is the normalised next pose followed by (sin, cos) of its phase.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import torch
+from torch import nn
+
+from tennislab.embedding.features import PHASE_DIM, POSE_DIM
+
+Tensor = torch.Tensor
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Network sizes. Defaults: the original code's (facts.md, "Motion VAE")."""
+
+    latent_dim: int = 32
+    encoder_hidden: int = 256
+    """width of the encoder's two ELU layers"""
+    num_experts: int = 6
+    expert_hidden: int = 256
+    """width of each expert's two hidden layers"""
+    gate_hidden: int = 64
+    """width of the gating network's two ELU layers"""
+
+    def validate(self) -> None:
+        for name in ("latent_dim", "encoder_hidden", "num_experts", "expert_hidden", "gate_hidden"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+
+
+class ExpertLayer(nn.Module):
+    """A linear layer per expert, blended per sample by the gate: sum_k g_k (W_k x + b_k).
+
+    Blending outputs equals blending weights (the layer is linear in W), and one matmul against all
+    experts' weights side by side is cheaper than building a weight matrix per sample.
+    """
+
+    def __init__(self, num_experts: int, in_dim: int, out_dim: int):
+        super().__init__()
+        bound = 1.0 / math.sqrt(in_dim)
+        self.weight = nn.Parameter(torch.empty(in_dim, num_experts * out_dim).uniform_(-bound, bound))
+        self.bias = nn.Parameter(torch.empty(num_experts, out_dim).uniform_(-bound, bound))
+        self.num_experts, self.out_dim = num_experts, out_dim
+
+    def forward(self, x: Tensor, gate: Tensor) -> Tensor:
+        per_expert = (x @ self.weight).view(*x.shape[:-1], self.num_experts, self.out_dim) + self.bias
+        return (gate.unsqueeze(-1) * per_expert).sum(-2)
+
+
+class MotionVAE(nn.Module):
+    def __init__(self, config: ModelConfig = ModelConfig()):
+        super().__init__()
+        config.validate()
+        self.config = config
+        z, h, e, g = config.latent_dim, config.encoder_hidden, config.expert_hidden, config.gate_hidden
+        self.encoder = nn.Sequential(
+            nn.Linear(2 * POSE_DIM, h), nn.ELU(), nn.Linear(h, h), nn.ELU(), nn.Linear(h, 2 * z)
+        )
+        self.gate = nn.Sequential(
+            nn.Linear(z + POSE_DIM, g), nn.ELU(), nn.Linear(g, g), nn.ELU(), nn.Linear(g, config.num_experts)
+        )
+        k = config.num_experts
+        self.experts = nn.ModuleList(
+            [ExpertLayer(k, z + POSE_DIM, e), ExpertLayer(k, z + e, e), ExpertLayer(k, z + e, POSE_DIM + PHASE_DIM)]
+        )
+
+    def encode(self, pose: Tensor, condition: Tensor) -> tuple[Tensor, Tensor]:
+        """Mean and log-variance of q(z | pose, previous pose), both (..., latent_dim)."""
+        mu, logvar = self.encoder(torch.cat([pose, condition], dim=-1)).chunk(2, dim=-1)
+        return mu, logvar.clamp(-20.0, 10.0)
+
+    def decode(self, z: Tensor, condition: Tensor) -> Tensor:
+        """(..., 288 + 2): the normalised next pose and (sin, cos) of its phase."""
+        gate = torch.softmax(self.gate(torch.cat([z, condition], dim=-1)), dim=-1)
+        h = condition
+        for i, layer in enumerate(self.experts):
+            h = layer(torch.cat([z, h], dim=-1), gate)
+            if i < len(self.experts) - 1:
+                h = nn.functional.elu(h)
+        return h
+
+    def forward(self, pose: Tensor, condition: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Reconstruction through a sampled latent: (decoder output, mu, logvar)."""
+        mu, logvar = self.encode(pose, condition)
+        z = mu + torch.randn_like(mu) * torch.exp(0.5 * logvar)
+        return self.decode(z, condition), mu, logvar
+
+
+def kl_divergence(mu: Tensor, logvar: Tensor) -> Tensor:
+    """KL(q || N(0, I)) per latent dimension, averaged over dimensions and samples.
+
+    Averaged (not summed) over dimensions so that beta weighs it against the per-feature mean
+    squared error on the same scale whatever the latent size.
+    """
+    return (-0.5 * (1.0 + logvar - mu.pow(2) - logvar.exp())).mean()
