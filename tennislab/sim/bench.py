@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import statistics
+import time
 from pathlib import Path
 from typing import Literal
 
@@ -180,15 +182,25 @@ def _measure(world: _BenchWorld, sim: BatchedSim, mode: ActionMode, args: SimBen
             state = np.ascontiguousarray(step_state[:, 0])
 
     samples = cfg.num_worlds * args.control_steps
-    candidates = {"raw": (raw, samples), "sim": (ours, samples)}
+    candidates = {"raw": raw, "sim": ours}
     if args.per_physics_step:
-        candidates["per_physics_step"] = (per_physics_step, samples)
+        candidates["per_physics_step"] = per_physics_step
+    cpu_seconds: dict[str, list[float]] = {name: [] for name in candidates}
     try:
-        timings = compare(candidates, unit="samples", rounds=args.rounds)
+        timed = {name: (_cpu_timed(fn, cpu_seconds[name]), samples) for name, fn in candidates.items()}
+        timings = compare(timed, unit="samples", rounds=args.rounds)
     finally:
         raw_pool.close()
     raw_rate, sim_rate = timings[0].rate, timings[1].rate
-    extra = {"per_physics_step_ratio": timings[2].rate / raw_rate} if args.per_physics_step else {}
+    # CPU seconds (all threads) per call: the work each design does, far less disturbed than wall
+    # time when other jobs share the cores. Warm-up calls are dropped.
+    cpu = {name: statistics.median(values[-args.rounds :]) for name, values in cpu_seconds.items()}
+    extra = {}
+    if args.per_physics_step:
+        extra = {
+            "per_physics_step_ratio": timings[2].rate / raw_rate,
+            "per_physics_step_cpu_ratio": cpu["raw"] / cpu["per_physics_step"],
+        }
     return {
         "physics_hz": cfg.physics_hz,
         "worlds": cfg.num_worlds,
@@ -196,19 +208,32 @@ def _measure(world: _BenchWorld, sim: BatchedSim, mode: ActionMode, args: SimBen
         "samples_per_s": sim_rate,
         "raw_samples_per_s": raw_rate,
         "ratio": sim_rate / raw_rate,
+        "cpu_ratio": cpu["raw"] / cpu["sim"],
+        "wall_s": {t.name: t.seconds for t in timings},
         "raw_physics_steps_per_s": raw_rate * cfg.substeps,
         "unstable_worlds": sim.unstable_total,
         **extra,
     }
 
 
+def _cpu_timed(fn, sink: list[float]):
+    """fn, also appending the process CPU time of each call to `sink`."""
+
+    def timed() -> None:
+        start = time.process_time()
+        fn()
+        sink.append(time.process_time() - start)
+
+    return timed
+
+
 def _format_speed(summary: dict) -> str:
     lines = [f"# {summary['benchmark']}  ({summary['machine']}, {summary['threads']} threads)"]
-    lines.append(f"  {'hz':>4} {'worlds':>6} {'actions':>7} {'samples/s':>11} {'raw/s':>11} {'ratio':>6}")
+    lines.append(f"  {'hz':>4} {'worlds':>6} {'actions':>7} {'samples/s':>11} {'raw/s':>11} {'ratio':>6} {'cpu':>6}")
     for r in summary["results"]:
         lines.append(
             f"  {r['physics_hz']:>4} {r['worlds']:>6} {r['actions']:>7} {r['samples_per_s']:>11.0f}"
-            f" {r['raw_samples_per_s']:>11.0f} {r['ratio']:>6.3f}"
+            f" {r['raw_samples_per_s']:>11.0f} {r['ratio']:>6.3f} {r['cpu_ratio']:>6.3f}"
         )
     return "\n".join(lines)
 
