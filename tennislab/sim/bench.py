@@ -97,13 +97,11 @@ def stability(args: StabilityArgs) -> dict:
     steps = int(round(args.episode_s * cfg.control_hz))
     batches = -(-args.episodes // args.worlds)
     all_worlds = np.ones(cfg.num_worlds, dtype=bool)
-    unstable_steps = 0
     with world.sim as sim:
         for _ in range(batches):
             sim.reset(all_worlds, world.qpos0, np.zeros(sim.model.nv))
             for _ in range(steps):
-                info = sim.step(_actions(sim.model, "random", cfg.num_worlds, rng))
-                unstable_steps += int(info.unstable.sum())
+                sim.step(_actions(sim.model, "random", cfg.num_worlds, rng))
         unstable = sim.unstable_total
     summary = {
         "benchmark": "sim-stability: random PD targets, guard resets counted",
@@ -123,7 +121,7 @@ def stability(args: StabilityArgs) -> dict:
 class _BenchWorld:
     sim: BatchedSim
     qpos0: np.ndarray
-    serve: tuple[np.ndarray, np.ndarray, np.ndarray]
+    incoming: tuple[np.ndarray, np.ndarray, np.ndarray]
     """(pos, vel, spin) of a ball launched at the near player, one row"""
 
 
@@ -133,8 +131,8 @@ def _bench_world(cfg: SimConfig) -> _BenchWorld:
     from tennislab.sim.world import make_sim, standing_qpos
 
     sim, _ = make_sim([HumanoidConfig()], cfg)
-    serve = (np.array([0.0, 12.0, 1.2]), np.array([0.0, -28.0, 3.0]), np.array([-100.0, 0.0, 0.0]))
-    return _BenchWorld(sim=sim, qpos0=standing_qpos(sim.model), serve=serve)
+    incoming = (np.array([0.0, 12.0, 1.2]), np.array([0.0, -28.0, 3.0]), np.array([-100.0, 0.0, 0.0]))
+    return _BenchWorld(sim=sim, qpos0=standing_qpos(sim.model), incoming=incoming)
 
 
 def _actions(model: mujoco.MjModel, mode: ActionMode, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -155,7 +153,7 @@ def _measure(world: _BenchWorld, sim: BatchedSim, mode: ActionMode, args: SimBen
 
     def ours() -> None:
         sim.reset(everyone, world.qpos0, zero_qvel)
-        sim.launch_ball(everyone, *world.serve)
+        sim.launch_ball(everyone, *world.incoming)
         for k in range(args.control_steps):
             sim.step(controls[:, k])
 
