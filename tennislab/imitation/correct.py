@@ -1,0 +1,177 @@
+"""`tennislab imitate correct DATASET --policy CKPT --out DIR`: physically corrected motion.
+
+The policy tracks every valid run of every clip from its first frame, many clips side by side; the
+simulated poses become the output clips (source = "corrected", same frames, contacts, keypoints and
+camera). A fall (the early-termination test of training) is counted and the character is put back
+on the reference at that frame, so every output clip is complete. Per clip we record the mean
+per-joint position error to the reference (MPJPE) and the falls; the dataset summary adds jitter
+and foot sliding before and after correction (the paper's Table 3 shape).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+import tyro
+
+from tennislab.errors import UserError
+from tennislab.humanoid.builder import HumanoidConfig
+from tennislab.humanoid.skeleton import BodyShape
+from tennislab.imitation.env import ImitationEnv, ImitationEnvConfig, RewardConfig
+from tennislab.imitation.reference import ReferenceBank, build_bank
+from tennislab.io import write_json
+from tennislab.motion.clip import MotionClip
+from tennislab.motion.dataset import load_dataset, write_dataset
+from tennislab.motion.metrics import foot_sliding, jitter
+from tennislab.rl.ppo import load_actor
+from tennislab.rl.vecenv import policy_observation
+
+SUMMARY_NAME = "correction.json"
+
+
+@dataclasses.dataclass
+class CorrectArgs:
+    dataset: tyro.conf.Positional[Path]
+    """motion dataset to correct"""
+    policy: Path
+    """trained checkpoint (model_*.pt, latest.pt, a run folder, or an exported policy)"""
+    out: Path
+    """new dataset folder for the corrected clips (+ correction.json)"""
+    num_envs: int = 64
+    """clips simulated side by side"""
+    nthread: Optional[int] = None
+    residual_scale: Optional[float] = None
+    """None: the scale the policy was trained with"""
+    torch_threads: int = 1
+
+
+@dataclasses.dataclass
+class Tracked:
+    """What tracking a bank produced, per global frame."""
+
+    root_pos: np.ndarray  # (F, 3)
+    local_rot: np.ndarray  # (F, 24, 4)
+    body_pos: np.ndarray  # (F, 24, 3)
+    error: np.ndarray  # (F,) joint position error, m
+    falls: np.ndarray  # (S,) falls per segment
+
+
+def track(env: ImitationEnv, actor: torch.nn.Module) -> Tracked:
+    """Run `actor` through every segment of env.bank, env.num_envs segments at a time."""
+    bank = env.bank
+    n = env.num_envs
+    env.auto_reset = False
+    out = Tracked(
+        root_pos=bank.root_pos.numpy().copy(), local_rot=bank.local_rot.numpy().copy(),
+        body_pos=bank.body_pos.numpy().copy(), error=np.zeros(bank.num_frames), falls=np.zeros(bank.num_segments, dtype=int),
+    )
+    with torch.inference_mode():
+        for first in range(0, bank.num_segments, n):
+            segments = torch.arange(first, min(first + n, bank.num_segments))
+            # Fill spare environments with the batch's last segment; their results are ignored.
+            batch = torch.cat([segments, segments[-1:].expand(n - len(segments))])
+            env.reset_to(bank.start[batch])
+            live = torch.arange(n) < len(segments)
+            for _ in range(int(bank.length[segments].max()) - 1):
+                action = actor(policy_observation(env.observe()))
+                _, _, terminated, _, _ = env.step(action)
+                frames = env.frame
+                rows = frames[live].numpy()
+                out.root_pos[rows] = env.root_pos[live].numpy()
+                out.local_rot[rows] = env.local_rot[live].numpy()
+                out.body_pos[rows] = env.body_pos[live].numpy()
+                out.error[rows] = env.position_error()[live].numpy()
+                np.add.at(out.falls, batch[terminated & live].numpy(), 1)
+                live &= frames < env.segment_last
+                fell = (terminated & live).nonzero()[:, 0]
+                env.reset_to(frames[fell], fell)
+    return out
+
+
+def _corrected_clip(clip: MotionClip, index: int, bank: ReferenceBank, tracked: Tracked, policy: Path) -> tuple[MotionClip, dict]:
+    root_pos, rotations = clip.root_pos.copy(), clip.rotations.copy()
+    valid = np.zeros(clip.num_frames, dtype=bool)
+    errors, falls = [], 0
+    for s in [s for s, c in enumerate(bank.segment_clip) if c == index]:
+        lo, count, start = bank.segment_offset[s], int(bank.length[s]), int(bank.start[s])
+        root_pos[lo : lo + count] = tracked.root_pos[start : start + count]
+        rotations[lo : lo + count] = tracked.local_rot[start : start + count]
+        valid[lo : lo + count] = True
+        errors.append(tracked.error[start : start + count])
+        falls += int(tracked.falls[s])
+    mpjpe = float(np.concatenate(errors).mean()) if errors else float("nan")
+    meta = {**clip.meta, "corrected_from": clip.meta.get("name"), "policy": str(policy), "tracking_mpjpe_m": mpjpe, "falls": falls}
+    corrected = dataclasses.replace(clip, root_pos=root_pos, rotations=rotations, valid=valid, source="corrected", meta=meta)
+    return corrected, {"name": clip.meta.get("name"), "frames": int(valid.sum()), "mpjpe_m": mpjpe, "falls": falls}
+
+
+def _quality(positions: list[np.ndarray], fps: float, shape: BodyShape) -> dict[str, float]:
+    """Frame-weighted jitter (10^3 m/s^3) and foot sliding (cm) over clips' joint positions."""
+    long_enough = [p for p in positions if len(p) >= 4]
+    frames = np.array([len(p) for p in long_enough], dtype=float)
+    jit = np.array([jitter(p, fps) for p in long_enough])
+    slide = np.array([foot_sliding(p, shape) for p in long_enough])
+    ok = np.isfinite(slide)
+    return {
+        "jitter_1e3_m_s3": float((jit * frames).sum() / frames.sum()) if len(frames) else float("nan"),
+        "foot_sliding_cm": float((slide[ok] * frames[ok]).sum() / frames[ok].sum()) if ok.any() else float("nan"),
+    }
+
+
+def run(args: CorrectArgs) -> dict:
+    if args.num_envs < 1:
+        raise UserError("num_envs must be at least 1")
+    torch.set_num_threads(args.torch_threads)
+    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
+        raise UserError(f"output {args.out} exists and is not an empty folder; choose a new one")
+    dataset = load_dataset(args.dataset)
+    clips = list(dataset.clips())
+    if not clips:
+        raise UserError(f"{args.dataset} holds no clips")
+    actor, state = load_actor(args.policy)
+    meta = state.get("meta", {})
+    env_cfg = ImitationEnvConfig(**{k: v for k, v in meta.get("env", {}).items() if k in ("physics_hz", "termination_distance_m", "action_clip", "residual", "residual_scale")})
+    if args.residual_scale is not None:
+        env_cfg = dataclasses.replace(env_cfg, residual_scale=args.residual_scale)
+    trained_shape = BodyShape(**meta["humanoid"]["shape"]) if "humanoid" in meta else clips[0].shape
+    bank = build_bank(clips, trained_shape, clips[0].fps)
+    env_cfg = dataclasses.replace(
+        env_cfg, num_envs=min(args.num_envs, bank.num_segments), nthread=args.nthread, max_episode_frames=int(bank.length.max()) + 1,
+        reward=RewardConfig(),
+    )
+    humanoid = HumanoidConfig(shape=trained_shape, handedness=clips[0].handedness, backhand=clips[0].backhand)
+    env = ImitationEnv(bank, env_cfg, humanoid)
+    if env.num_obs != state["num_obs"] or env.num_actions != state["num_actions"]:
+        raise UserError(f"{args.policy} expects {state['num_obs']} observations / {state['num_actions']} actions, this task has {env.num_obs} / {env.num_actions}")
+    try:
+        tracked = track(env, actor)
+    finally:
+        env.close()
+    results = [_corrected_clip(clip, i, bank, tracked, args.policy) for i, clip in enumerate(clips)]
+    write_dataset(args.out, (clip for clip, _ in results), info={"corrected_from": str(args.dataset), "policy": str(args.policy)})
+    per_clip = [row for _, row in results]
+    tracked_frames = np.concatenate([tracked.error[int(s) : int(s) + int(n)] for s, n in zip(bank.start, bank.length)])
+    before = [bank.body_pos[int(s) : int(s) + int(n)].numpy() for s, n in zip(bank.start, bank.length)]
+    after = [tracked.body_pos[int(s) : int(s) + int(n)] for s, n in zip(bank.start, bank.length)]
+    summary = {
+        "dataset": str(args.dataset),
+        "policy": str(args.policy),
+        "policy_samples": state.get("progress", {}).get("samples"),
+        "clips": len(clips),
+        "frames": int(len(tracked_frames)),
+        "mpjpe_m": float(tracked_frames.mean()),
+        "falls": int(tracked.falls.sum()),
+        "fall_rate": float(np.mean([row["falls"] > 0 for row in per_clip])),
+        "falls_per_minute": float(tracked.falls.sum() / (len(tracked_frames) / bank.fps / 60.0)),
+        "before": _quality(before, bank.fps, trained_shape),
+        "after": _quality(after, bank.fps, trained_shape),
+        "per_clip": per_clip,
+    }
+    write_json(args.out / SUMMARY_NAME, summary)
+    print(json.dumps({k: v for k, v in summary.items() if k != "per_clip"}, indent=2))
+    return summary
