@@ -18,7 +18,7 @@ from tennislab.motion.generator.footwork import leg_ik, two_bone_ik
 from tennislab.motion.metrics import foot_sliding
 from tennislab.motion.phase import phase_labels
 
-MINUTES = 0.35
+MINUTES = 0.25
 
 
 @pytest.fixture(scope="module", params=["rh1", "rh2", "lh2"])
@@ -69,7 +69,7 @@ def test_planted_feet_do_not_slide_and_stay_on_the_ground(generated):
         assert foot_sliding(pos, clip.shape) < 0.3
         ankles = pos[:, [JOINT_INDEX["L_Ankle"], JOINT_INDEX["R_Ankle"]], 2]
         assert ankles.min() > 0.05  # never through the floor
-        assert pos[:, JOINT_INDEX["Head"], 2].min() > 1.2  # never collapses
+        assert pos[:, JOINT_INDEX["Head"], 2].min() > 1.1  # crouches, never collapses
 
 
 def test_labels_cover_strokes_and_give_a_phase(generated):

@@ -62,10 +62,10 @@ class PointBuilder:
         self.rest_z = float(rest[0, 2])
         self.ready_z = self.rest_z - 0.09 * self.scale
         self.ankle_z = ankle_height(style.shape)
-        # Highest pelvis over a stance ~0.5 m wide with the knees still bent (legs at 92% of reach).
+        # Highest pelvis over a stance ~0.8 m wide with the knees still bent (legs at 92% of reach).
         hip_drop = -offsets[JOINT_INDEX["R_Hip"], 2]
         legs = 0.92 * footwork.leg_length(offsets, "R")
-        self.stance_z_max = self.ankle_z + hip_drop + float(np.sqrt(legs**2 - (0.25 * self.scale) ** 2))
+        self.stance_z_max = self.ankle_z + hip_drop + float(np.sqrt(legs**2 - (0.4 * self.scale) ** 2))
         self.keys: list[Key] = []
         self._make_keys()
 
@@ -83,7 +83,7 @@ class PointBuilder:
         for i, shot in enumerate(plan.shots):
             tc = shot.contact_frame / FPS
             tau = shot.tempo
-            root = np.array([shot.root_guess[0], shot.root_guess[1], self.stance_z_max - 0.05 * self.scale])
+            root = np.array([shot.root_guess[0], shot.root_guess[1], self.stance_z_max - 0.03 * self.scale])
             if shot.stroke == "serve":
                 root[2] = self.rest_z + 0.05
                 timeline = [(-1.35, "stance", True), (-0.5, "trophy", True), (-0.14, "drop", False)]
@@ -124,6 +124,7 @@ class PointBuilder:
             rows.append((
                 key.root, key.pelvis, key.angles, key.contact, 1.0, key.normal, 1.0,
                 racket.upper_grip if free == "handle" else racket.throat, float(free is not None), True, z_max,
+                self.stance_z_max - 0.12 * self.scale,
             ))
         return rows
 
@@ -155,7 +156,8 @@ class PointBuilder:
 
     def _swing_time(self, t: np.ndarray, times: np.ndarray, hold: np.ndarray) -> np.ndarray:
         """Re-time each swing (from the hold key before a contact to the hold key after it) so it
-        accelerates into contact and decelerates out of it, SWING_WARP times faster at contact.
+        accelerates into contact and decelerates out of it, SWING_WARP times faster at contact
+        (monotone for SWING_WARP <= 3).
 
         Only the timing changes, not the path through the keys, and contact stays on its frame."""
         warped = t.copy()
@@ -168,7 +170,8 @@ class PointBuilder:
             tb, tc, tf = times[b], times[i], times[f]
             into = (t > tb) & (t <= tc)
             u = (t[into] - tb) / (tc - tb)
-            warped[into] = tb + (tc - tb) * ((g - 2) * u**3 + (3 - g) * u**2)
+            # cubic with slope 1 (the keys' own pace) at the swing's start and g at contact
+            warped[into] = tb + (tc - tb) * ((g - 1) * u**3 + (1 - g) * u**2 + u)
             out = (t > tc) & (t < tf)
             u = (t[out] - tc) / (tf - tc)
             warped[out] = tc + (tf - tc) * ((g - 2) * u**3 + (3 - 2 * g) * u**2 + g * u)
@@ -205,11 +208,11 @@ class PointBuilder:
 
     def _within_reach(self, feet: list[tuple[np.ndarray, float]], root: np.ndarray) -> list[tuple[np.ndarray, float]]:
         """Pull stance feet toward the pelvis until both legs reach them from pelvis height root[2],
-        with room for the pelvis to turn (the hips swing ~0.1 m around the root)."""
+        with room for the pelvis to turn and lean."""
         hip_drop = -self.offsets[JOINT_INDEX["R_Hip"], 2]
         legs = footwork.LEG_REACH * 0.95 * footwork.leg_length(self.offsets, "R")
         height = root[2] - hip_drop - self.ankle_z
-        allowed = max(np.sqrt(max(legs**2 - height**2, 0.0)) - 0.12, 0.08)
+        allowed = max(np.sqrt(max(legs**2 - height**2, 0.0)) - 0.08, 0.08)
         out = []
         for xy, yaw in feet:
             d = xy - root[:2]
@@ -245,7 +248,9 @@ class PointBuilder:
             dist = max(np.linalg.norm(target[f][0] - start[f][0]) for f in (0, 1))
             if dist < 0.04:
                 return
-            n = max(2, int(np.ceil(dist / stride)))
+            # Enough steps for the distance, and a step at least every ~0.4 s so that no foot stays
+            # behind while the pelvis travels; at most one every 0.1 s.
+            n = max(2, int(np.ceil(dist / stride)), int(round((t1 - t0) / 0.4)))
             n = min(n, max(2, int((t1 - t0) / 0.1)))
             h = (t1 - t0) / (n + 0.5)
             swing = float(np.clip(1.4 * h, 0.12, 0.34))
@@ -259,8 +264,10 @@ class PointBuilder:
             for i, foot in enumerate(feet):
                 done[foot] += 1
                 lift = t0 + i * h
-                u = done[foot] / counts[foot]
-                u = u**3 * (10 - 15 * u + 6 * u**2) if u < 1 else 1.0
+                # Plant where the pelvis (a min-jerk path from t0 to t1) will be mid-stance.
+                mid_stance = 0.5 * (lift + swing + (t0 + (i + 2) * h if i + 2 < n else t1))
+                u = float(np.clip((mid_stance - t0) / (t1 - t0), 0.0, 1.0))
+                u = 1.0 if done[foot] == counts[foot] else u**3 * (10 - 15 * u + 6 * u**2)
                 xy = start[foot][0] + u * (target[foot][0] - start[foot][0])
                 yaw = target[foot][1] if u >= 1 else (0.6 * heading if run else start[foot][1])
                 put(foot, lift, lift + swing, xy, yaw)
@@ -310,7 +317,7 @@ class PointBuilder:
                 moving_right = hit[0] > here[0]
                 first_foot = 1 if moving_right else 0
                 steps_needed = max(np.linalg.norm(stance[f][0] - split_feet[f][0]) for f in (0, 1))
-                stride = rng.uniform(0.55, 0.75) * s if steps_needed < 1.6 else rng.uniform(0.9, 1.2) * s
+                stride = rng.uniform(0.55, 0.75) * s if steps_needed < 1.6 else rng.uniform(0.8, 1.0) * s
                 # the racket-side (right) foot plants last in both stances; choose the first foot to match
                 n_guess = max(2, int(np.ceil(steps_needed / stride)))
                 if (n_guess % 2 == 1) != (first_foot == 1):

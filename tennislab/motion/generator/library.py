@@ -31,7 +31,7 @@ from tennislab.motion.generator.styles import STYLES, Style
 
 GRIPS = {"rh1": "eastern", "rh2": "semi_western", "lh2": "semi_western"}
 """the paper's players: Federer (eastern forehand), Djokovic and Nadal (semi-western)"""
-POINTS_PER_BATCH = 64
+POINTS_PER_BATCH = 256
 
 
 @dataclasses.dataclass
@@ -74,7 +74,8 @@ def _point_motion(builder: PointBuilder, offsets: np.ndarray, racket) -> dict:
         reach = 0.985 * LEG_REACH * leg_length(offsets, side)
         vertical = np.sqrt(np.maximum(reach**2 - horiz**2, 0.05**2))
         limit = np.where(planted[foot], np.minimum(limit, feet[foot, :, 2] + vertical - hip_off[:, 2]), limit)
-    z = reach_limited_height(z_nominal, limit, FPS)
+    # Never squat below a deep crouch: past that a leg stretches its foot off the plant instead.
+    z = np.maximum(reach_limited_height(z_nominal, limit, FPS), builder.stance_z_max - 0.2 * builder.scale)
     root = np.concatenate([root_xy, z[:, None]], axis=1)
     rotations = local_rotations(torch.as_tensor(pelvis), torch.as_tensor(angles)).numpy()
     for foot, side in ((0, "L"), (1, "R")):

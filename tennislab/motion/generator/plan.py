@@ -72,8 +72,8 @@ def _contact_height(stroke: str, style: Style, rng: np.random.Generator) -> floa
     scale = style.shape.height_m / 1.85
     if stroke == "serve":
         return 1.5 * style.shape.height_m + rng.uniform(-0.08, 0.05)
-    low, high = (0.45, 1.0) if stroke == "slice" else (0.55, 1.2)
-    return rng.uniform(low, high) * scale
+    low, mode, high = (0.5, 0.75, 1.05) if stroke == "slice" else (0.6, 0.9, 1.25)
+    return rng.triangular(low, mode, high) * scale
 
 
 def _groundstroke(style: Style, rng: np.random.Generator, from_xy: np.ndarray, time_to_move: float) -> tuple[str, np.ndarray, np.ndarray]:

@@ -183,6 +183,7 @@ class KeyBatch:
     free_hand_weight: np.ndarray   # (B,)
     root_free: np.ndarray          # (B,) bool: may the solver move the pelvis position?
     root_z_max: np.ndarray         # (B,) highest pelvis the legs allow
+    root_z_min: np.ndarray         # (B,) lowest pelvis of an athletic crouch
 
     def __len__(self) -> int:
         return self.root.shape[0]
@@ -212,7 +213,7 @@ def racket_world(positions: torch.Tensor, world_rot: torch.Tensor, point: torch.
 
 
 def solve_key_poses(
-    batch: KeyBatch, offsets: np.ndarray, racket: RacketPoints, joints: tuple[str, ...] = SOLVED_JOINTS, iterations: int = 250
+    batch: KeyBatch, offsets: np.ndarray, racket: RacketPoints, joints: tuple[str, ...] = SOLVED_JOINTS, iterations: int = 150
 ) -> SolvedKeys:
     """Adjust all key poses at once by gradient descent through forward kinematics.
 
@@ -239,6 +240,7 @@ def solve_key_poses(
     w_hand = torch.as_tensor(batch.free_hand_weight, dtype=dt)
     root_free = torch.as_tensor(batch.root_free, dtype=dt)[:, None]
     z_max = torch.as_tensor(batch.root_z_max, dtype=dt)
+    z_min = torch.as_tensor(batch.root_z_min, dtype=dt)
     head = torch.as_tensor(racket.head_centre, dtype=dt)
     head_n = torch.as_tensor(racket.head_normal, dtype=dt)
     offsets_t = torch.as_tensor(offsets, dtype=dt)
@@ -248,11 +250,13 @@ def solve_key_poses(
     # Bending the trunk is dearer than bending the knees (moving the pelvis down) or the arms.
     prior = torch.full((NUM_JOINTS, 3), 2.0, dtype=dt)
     prior[[JOINT_INDEX[j] for j in ("Torso", "Spine", "Chest")], 0] = 20.0
-    root_prior = torch.tensor([20.0, 20.0, 5.0], dtype=dt)
+    root_prior = torch.tensor([20.0, 20.0, 10.0], dtype=dt)
+    pelvis_prior = torch.tensor([2.0, 30.0, 30.0], dtype=dt)
     d_angles = torch.zeros_like(angles0, requires_grad=True)
     d_pelvis = torch.zeros_like(pelvis0, requires_grad=True)
     d_root = torch.zeros_like(root0, requires_grad=True)
-    opt = torch.optim.Adam([d_angles, d_pelvis, d_root], lr=0.03)
+    params = [d_angles, d_pelvis, d_root]
+    moments = [(torch.zeros_like(p), torch.zeros_like(p)) for p in params]
 
     def evaluate():
         angles = angles0 + d_angles * mask
@@ -267,7 +271,6 @@ def solve_key_poses(
         return angles, head_w, normal_w, miss, grip, root
 
     for step in range(iterations):
-        opt.zero_grad()
         angles, head_w, normal_w, miss, grip, root = evaluate()
         face = 1.0 - (normal_w * normal_t).sum(-1) ** 2
         over = torch.relu(angles - high) + torch.relu(low - angles)
@@ -276,16 +279,21 @@ def solve_key_poses(
             + w_normal * face * 20.0
             + w_hand * (grip / 0.02) ** 2
             + (prior * (d_angles * mask).pow(2)).sum((-1, -2))
-            + 2.0 * d_pelvis.pow(2).sum(-1)
+            + (pelvis_prior * d_pelvis.pow(2)).sum(-1)
             + (root_prior * (d_root * root_free).pow(2)).sum(-1)
             + 400.0 * over.pow(2).sum((-1, -2))
-            + 1e4 * torch.relu(root[:, 2] - z_max).pow(2)
+            + 1e4 * (torch.relu(root[:, 2] - z_max) + torch.relu(z_min - root[:, 2])).pow(2)
         ).sum()
-        loss.backward()
-        opt.step()
-        if step == iterations // 2:
-            for group in opt.param_groups:
-                group["lr"] = 0.01
+        grads = torch.autograd.grad(loss, params)
+        # Adam by hand (torch.optim's first use imports torch._dynamo: seconds of start-up).
+        lr = 0.05 if step < iterations // 2 else 0.015
+        with torch.no_grad():
+            for p, g, (m, v) in zip(params, grads, moments):
+                m.mul_(0.9).add_(g, alpha=0.1)
+                v.mul_(0.999).addcmul_(g, g, value=0.001)
+                m_hat = m / (1 - 0.9 ** (step + 1))
+                v_hat = v / (1 - 0.999 ** (step + 1))
+                p.sub_(lr * m_hat / (v_hat.sqrt() + 1e-8))
     with torch.no_grad():
         angles, head_w, normal_w, miss, grip, root = evaluate()
         # Translate movable poses by their remaining miss: the racket then meets the ball exactly.
