@@ -9,12 +9,11 @@ import cv2
 import imageio_ffmpeg
 import numpy as np
 
-from tennislab.court.geometry import court_lines
 from tennislab.humanoid.skeleton import PARENTS
 from tennislab.io import atomic_path
+from tennislab.video.camera_track import draw_court
 from tennislab.video.projection import project
 
-_COURT = np.array([[(*l.start, 0.0), (*l.end, 0.0)] for l in court_lines()])  # (L, 2, 3)
 _KEYPOINT_MIN_VIS = 0.3
 
 
@@ -22,13 +21,9 @@ def draw_overlay(frame_rgb: np.ndarray, P: np.ndarray | None, keypoints2d: np.nd
                  joints3d: np.ndarray | None) -> np.ndarray:
     """A copy of the frame with the court lines (blue), keypoints (green; faint = low visibility)
     and the fitted skeleton's joints reprojected through P (red bones)."""
-    img = np.ascontiguousarray(frame_rgb.copy())
-    thick = max(1, int(round(img.shape[0] / 540)))
+    thick = max(1, int(round(frame_rgb.shape[0] / 540)))
+    img = draw_court(frame_rgb, P, colour=(60, 120, 255), thickness=thick)
     if P is not None and np.isfinite(P).all():
-        seg = project(P, _COURT.reshape(-1, 3)).reshape(-1, 2, 2)
-        for a, b in seg:
-            if np.isfinite(a).all() and np.isfinite(b).all():
-                cv2.line(img, tuple(int(v) for v in a), tuple(int(v) for v in b), (60, 120, 255), thick, cv2.LINE_AA)
         if joints3d is not None and np.isfinite(joints3d).all():
             uv = project(P, joints3d)
             for j, parent in enumerate(PARENTS):

@@ -66,6 +66,15 @@ def fake_mediapipe(joints: np.ndarray, P: np.ndarray) -> tuple[np.ndarray, np.nd
     return kp, local
 
 
+def observed_motion(T: int, seed: int):
+    """Known motion seen by a known broadcast camera: (root, rotations, joints, cameras, keypoints2d, world landmarks)."""
+    root, rot = synthetic_motion(T, seed=seed)
+    P = broadcast_P()
+    joints, _ = forward_kinematics(torch.as_tensor(root), torch.as_tensor(rot), joint_offsets())
+    kp, local = fake_mediapipe(joints.numpy(), P)
+    return root, rot, joints.numpy(), np.broadcast_to(P, (T, 3, 4)).copy(), kp, local
+
+
 def test_ground_point_inverts_projection_and_pixel_height_scales_with_distance():
     P = broadcast_P()
     pts = np.array([[0.0, -11.885], [4.1, -6.4], [-3.0, -15.0]])
@@ -83,23 +92,15 @@ def test_camera_rotation_recovers_the_look_at_rotation():
 
 
 def test_landmarks_return_to_court_axes():
-    root, rot = synthetic_motion(5)
-    P = broadcast_P()
-    joints, _ = forward_kinematics(torch.as_tensor(root), torch.as_tensor(rot), joint_offsets())
-    joints = joints.numpy()
-    kp, local = fake_mediapipe(joints, P)
-    court = landmarks_in_court_frame(local, kp, np.broadcast_to(P, (5, 3, 4)))
+    _, _, joints, cams, kp, local = observed_motion(5, seed=0)
+    court = landmarks_in_court_frame(local, kp, cams)
     hips = 0.5 * (joints[:, JOINT_INDEX["L_Hip"]] + joints[:, JOINT_INDEX["R_Hip"]])
     np.testing.assert_allclose(court[:, 15], joints[:, JOINT_INDEX["L_Wrist"]] - hips, atol=1e-5)
 
 
 def test_ik_recovers_a_known_pose_and_bridges_missing_frames():
     T = 20
-    root, rot = synthetic_motion(T, seed=1)
-    P = broadcast_P()
-    cams = np.broadcast_to(P, (T, 3, 4)).copy()
-    joints, _ = forward_kinematics(torch.as_tensor(root), torch.as_tensor(rot), joint_offsets())
-    kp, local = fake_mediapipe(joints.numpy(), P)
+    root, rot, joints, cams, kp, local = observed_motion(T, seed=1)
     found = np.ones(T, dtype=bool)
     found[8:11] = False
     local[~found] = np.nan
@@ -110,17 +111,13 @@ def test_ik_recovers_a_known_pose_and_bridges_missing_frames():
     err = np.degrees(quat_geodesic(torch.as_tensor(res.rotations[:, 0]), torch.as_tensor(rot[:, 0])).numpy())
     assert np.median(err) < 10.0 and err.max() < 25.0
     fitted, _ = forward_kinematics(torch.as_tensor(root), torch.as_tensor(res.rotations), joint_offsets())
-    wrist_err = np.linalg.norm((fitted - joints).numpy()[:, JOINT_INDEX["R_Wrist"]], axis=-1)
+    wrist_err = np.linalg.norm(fitted.numpy()[:, JOINT_INDEX["R_Wrist"]] - joints[:, JOINT_INDEX["R_Wrist"]], axis=-1)
     assert np.median(wrist_err) < 0.12
 
 
 def test_root_optimisation_recovers_the_trajectory_from_2d():
     T = 30
-    root, rot = synthetic_motion(T, seed=2)
-    P = broadcast_P()
-    cams = np.broadcast_to(P, (T, 3, 4)).copy()
-    joints, _ = forward_kinematics(torch.as_tensor(root), torch.as_tensor(rot), joint_offsets())
-    kp, _ = fake_mediapipe(joints.numpy(), P)
+    root, rot, _, cams, kp, _ = observed_motion(T, seed=2)
     kp[..., :2] += np.random.default_rng(0).normal(0, 1.0, size=kp[..., :2].shape)  # 1 px keypoint noise
     found = np.ones(T, dtype=bool)
     found[12] = False
