@@ -31,6 +31,8 @@ from tennislab.physics.ball import MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_
 from tennislab.physics.surface import sphere_impact
 
 _CERTIFY_SAMPLES = 32
+_FALLBACK_SAMPLES = 512
+_BISECTIONS = 30
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,60 +196,82 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
     """Fraction (N,) of the step at which each ball first touches its head, NaN if it does not.
 
     Conservative advancement: with L a bound on |d gap / ds| over the rest of the step, no
-    contact can occur within gap / L of the current fraction. To skip the long creeping of near
-    misses, the step is first sampled at _CERTIFY_SAMPLES points: an interval whose end gaps sum
-    to more than L times its length cannot hold a contact, and the advance jumps over it.
+    contact can occur within gap / L of the current fraction. L comes from the ball's path
+    relative to the head's centre (a cubic, since the centre moves linearly) and the head's turn.
+    To skip the long creeping of near misses, the step is first sampled at _CERTIFY_SAMPLES
+    points: an interval whose end gaps sum to more than L times its length cannot hold a contact,
+    and the advance jumps over it. Balls still creeping after max_iterations finish on a dense
+    sampling of the rest of the step.
     """
     n = len(path.h)
     found = np.full(n, np.nan)
-    path_speed = path.speed_bound()
-    head_speed = np.linalg.norm(motion.dc, axis=1)
+    rel_coef = path.coef.copy()
+    rel_coef[:, 0] -= motion.c0
+    rel_coef[:, 1] -= motion.dc
+    relative = HermitePath(rel_coef, path.h)  # ball centre minus head centre
+    closing = relative.speed_bound()
     turn = np.linalg.norm(motion.rotvec, axis=1)
-    # Broad phase: the centres cannot close by more than path_speed + head_speed over the step.
+    start_distance = np.linalg.norm(rel_coef[:, 0], axis=1)
+    # Broad phase: the centres cannot close by more than `closing` over the step.
     bounding = math.hypot(head.radius_m, 0.5 * head.thickness_m) + ball_radius
-    start_distance = np.linalg.norm(path.coef[:, 0] - motion.c0, axis=1)
-    active = np.nonzero(start_distance - path_speed - head_speed <= bounding + head.contact_tolerance_m)[0]
+    active = np.nonzero(start_distance - closing <= bounding + head.contact_tolerance_m)[0]
     if not len(active):
         return found
-    sub_path, sub_motion = path.subset(active), motion.subset(active)
-    linear = path_speed[active] + head_speed[active]
-    turn = turn[active]
+    relative, sub_motion = relative.subset(active), motion.subset(active)
+    closing, turn = closing[active], turn[active]
 
-    def gap_and_bound(sp, sm, s, lin, rot):
-        offset = sp.at(s) - sm.centre(s)
+    def gap_and_rate(rel: HermitePath, sm: _HeadMotion, s, lin, rot):
+        offset = rel.at(s)
         gap = disc_distance(sm.to_local(s, offset), head) - ball_radius
         return gap, lin + rot * (np.linalg.norm(offset, axis=1) + lin * (1.0 - s))
 
-    # Certify sample intervals free of contact (one batched evaluation of M x K points).
+    def gaps_on(rel: HermitePath, sm: _HeadMotion, s_grid: np.ndarray) -> np.ndarray:
+        """Gaps (M, K) at fractions s_grid (M, K), in one batched evaluation."""
+        m, k = s_grid.shape
+        rows = np.repeat(np.arange(m), k)
+        g, _ = gap_and_rate(rel.subset(rows), sm.subset(rows), s_grid.ravel(), 0.0, 0.0)
+        return g.reshape(m, k)
+
+    # Certify sample intervals free of contact.
     k = _CERTIFY_SAMPLES
     m = len(active)
     grid = np.linspace(0.0, 1.0, k + 1)
-    rows = np.repeat(np.arange(m), k + 1)
-    s_rows = np.tile(grid, m)
-    g, _ = gap_and_bound(sub_path.subset(rows), sub_motion.subset(rows), s_rows, linear[rows], turn[rows])
-    g = g.reshape(m, k + 1)
-    bound = (linear + turn * (start_distance[active] + linear))[:, None]  # L over the whole step
+    g = gaps_on(relative, sub_motion, np.broadcast_to(grid, (m, k + 1)))
+    bound = (closing + turn * (start_distance[active] + closing))[:, None]  # L over the whole step
     free = (g[:, :-1] + g[:, 1:]) > bound / k
     # next_open[i, j]: start of the first interval >= j that may hold a contact (1.0: none).
     next_open = np.ones((m, k + 1))
     for j in range(k - 1, -1, -1):
         next_open[:, j] = np.where(free[:, j], next_open[:, j + 1], grid[j])
 
-    s = np.take_along_axis(next_open, np.zeros((m, 1), int), 1)[:, 0]
+    s = next_open[:, 0].copy()
     idx = np.arange(m)
     for _ in range(head.max_iterations):
-        gap, rate = gap_and_bound(sub_path, sub_motion, s, linear[idx], turn[idx])
+        gap, rate = gap_and_rate(relative, sub_motion, s, closing[idx], turn[idx])
         touching = gap <= head.contact_tolerance_m
         found[active[idx[touching]]] = s[touching]
         s_next = s + gap / np.maximum(rate, 1e-12)
-        cell = np.minimum((s_next * k).astype(int), k)
+        cell = np.clip(s_next * k, 0, k).astype(int)
         s_next = np.maximum(s_next, next_open[idx, cell])
         keep = ~touching & (s_next <= 1.0)
         if not keep.any():
-            break
+            return found
         if not keep.all():
-            idx, sub_path, sub_motion = idx[keep], sub_path.subset(keep), sub_motion.subset(keep)
+            idx, relative, sub_motion = idx[keep], relative.subset(keep), sub_motion.subset(keep)
         s = s_next[keep]
+    # Still creeping (a near miss or a graze within a fraction of a millimetre): sample the rest.
+    fine = s[:, None] + (1.0 - s)[:, None] * np.linspace(0.0, 1.0, _FALLBACK_SAMPLES + 1)
+    touching = gaps_on(relative, sub_motion, fine) <= head.contact_tolerance_m
+    hit = touching.any(axis=1)
+    first = np.argmax(touching, axis=1)
+    rows = np.nonzero(hit)[0]
+    lo, hi = fine[rows, np.maximum(first[rows] - 1, 0)], fine[rows, first[rows]]
+    rel_hit, motion_hit = relative.subset(rows), sub_motion.subset(rows)
+    for _ in range(_BISECTIONS):
+        mid = 0.5 * (lo + hi)
+        inside = gap_and_rate(rel_hit, motion_hit, mid, 0.0, 0.0)[0] <= head.contact_tolerance_m
+        hi, lo = np.where(inside, mid, hi), np.where(inside, lo, mid)
+    found[active[idx[rows]]] = hi
     return found
 
 

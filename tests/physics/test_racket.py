@@ -115,8 +115,18 @@ def _brute_force_first_touch(path, c0, c1, rot0, rotvec, head, samples=2001):
 
 @pytest.mark.parametrize("dt", [1 / 30, 1 / 120])
 def test_never_misses_a_hit_against_moving_rotating_heads(dt):
-    rng = np.random.default_rng(7 if dt > 0.01 else 8)
-    n = 400
+    check_never_misses(dt, n=400, seed=7 if dt > 0.01 else 8)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("dt", [1 / 30, 1 / 120, 1 / 360])
+def test_never_misses_a_hit_over_many_random_swings(dt):
+    for seed in range(5):
+        check_never_misses(dt, n=1000, seed=100 + seed)
+
+
+def check_never_misses(dt: float, n: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
     params = BallParams()
     # Heads anywhere in orientation, moving up to 40 m/s and turning up to 40 rad/s.
     rot0 = Rotation.random(n, random_state=rng)
@@ -143,7 +153,7 @@ def test_never_misses_a_hit_against_moving_rotating_heads(dt):
     clear_start = gaps[:, 0] > 0.0  # (a ball overlapping at the start was the previous step's hit)
     overlaps = gaps < -1e-4
     truly_hit = overlaps.any(axis=1) & clear_start
-    assert 0.2 * n < truly_hit.sum() < 0.8 * clear_start.sum()  # a mix of hits, grazes and misses
+    assert 0.05 * n < truly_hit.sum() < 0.8 * clear_start.sum()  # a mix of hits, grazes and misses
     # Every overlap that dense sampling finds is a hit, no later than the first sampled overlap.
     assert np.all(res.hit[truly_hit]), np.nonzero(truly_hit & ~res.hit)
     first = s[np.argmax(overlaps, axis=1)]
@@ -154,3 +164,11 @@ def test_never_misses_a_hit_against_moving_rotating_heads(dt):
     rows = np.nonzero(res.hit & clear_start)[0]
     at = np.clip(np.round(res.time_fraction[rows] * (len(s) - 1)).astype(int), 0, len(s) - 1)
     assert np.all(gaps[rows, at] > -3e-3)  # within one sample's travel (< 2 mm) of zero
+
+
+def test_a_ball_overlapping_the_head_at_the_start_is_hit_only_if_approaching():
+    # Centres 3 cm apart across the face: overlapping by ~2.5 cm; one ball comes in, one goes out.
+    res = hit_still_head([[0.0, 0.03, 0.0], [0.0, 0.03, 0.0], [0.5, 2.0, 0.0]],
+                         [[0.0, -10.0, 0.0], [0.0, 10.0, 0.0], [0.0, -1.0, 0.0]], 1 / 120)
+    np.testing.assert_array_equal(res.hit, [True, False, False])
+    assert res.time_fraction[0] == 0.0 and res.vel[0, 1] > 0
