@@ -189,6 +189,7 @@ class LineFit:
     points: np.ndarray      # (N, 2) pixels
     line_index: np.ndarray  # (N,) index into FIT_LINES
     rms_px: float           # robust RMS of the final residuals (inliers within 3 robust scales)
+    inlier_fraction: float = 0.0  # share of the associated pixels that are inliers
 
 
 def refine_camera(
@@ -235,7 +236,7 @@ def refine_camera(
         res = np.abs(residuals(free))
         inlier = res < 3.0 * max(loss_scale_px, 1.0)
         rms = float(np.sqrt(np.mean(res[inlier] ** 2))) if inlier.any() else np.inf
-        fit = LineFit(pts, idx, rms)
+        fit = LineFit(pts, idx, rms, float(inlier.mean()))
     return PinholeCamera.from_params(full[:7], pp, full[7]), fit
 
 

@@ -5,7 +5,9 @@ A shot is a run of frames tracked from one detection. Within a shot the broadcas
 zooms about a fixed head, so after tracking, each shot's camera centre is fixed to the median of
 its per-frame estimates and every frame is re-solved for focal length and rotation only; that
 takes out the frame-to-frame jitter a free seven-parameter fit has along the badly determined
-depth direction (kept per frame only where the fixed centre fits clearly worse).
+depth direction (kept per frame only where the fixed centre fits clearly worse). Focal length
+and rotation are then lightly smoothed over time (a broadcast head moves smoothly), frame by
+frame only where the smoothed camera still fits that frame's lines.
 
 camera.json (written by `save_camera_track`, read by `load_camera_track`):
     {"format": "tennislab-camera", "version": 1, "video": str, "width": int, "height": int,
@@ -29,6 +31,7 @@ import cv2
 import imageio_ffmpeg
 import numpy as np
 import tyro
+from scipy.signal import savgol_filter
 
 from tennislab.config import write_resolved_config
 from tennislab.errors import UserError
@@ -67,6 +70,9 @@ class CameraTrackConfig:
     fix_camera_centre: bool = True
     """re-solve each shot with one camera centre (a broadcast camera pans about a fixed head)"""
     min_shot_frames_for_fixed_centre: int = 5
+    smooth_window_frames: int = 9
+    """window (frames) of the local quadratic smoothing of each shot's focal length and rotation;
+    under 5 turns it off"""
     max_track_pixels: int = 8000
     """line pixels kept per frame for the shot-level re-solve"""
 
@@ -183,7 +189,7 @@ def track_camera(frames: Iterable[np.ndarray], config: CameraTrackConfig | None 
     if size is None:
         raise UserError("the video has no frames")
     if config.fix_camera_centre:
-        _fix_shot_centres(out, fit_pixels, config)
+        _solve_shots(out, fit_pixels, config)
     return CameraTrack(size[0], size[1], fps, out, video)
 
 
@@ -208,9 +214,10 @@ def _track_back(out, fit_pixels, skipped, camera, shot, config) -> None:
         camera = fit.camera
 
 
-def _fix_shot_centres(out: list[FrameCamera], fit_pixels: list, config: CameraTrackConfig) -> None:
-    """Re-solve each shot with its median camera centre; keep a frame's free fit where the fixed
-    centre raises its line residual by more than half."""
+def _solve_shots(out: list[FrameCamera], fit_pixels: list, config: CameraTrackConfig) -> None:
+    """Re-solve each shot with its median camera centre, then smooth focal length and rotation over
+    time. A frame keeps its free fit where the fixed centre raises its line residual by more than
+    half, and its unsmoothed fit where smoothing raises it by more than a fifth (a sudden move)."""
     shots: dict[int, list[int]] = {}
     for i, frame in enumerate(out):
         if frame.camera is not None:
@@ -219,13 +226,40 @@ def _fix_shot_centres(out: list[FrameCamera], fit_pixels: list, config: CameraTr
         if len(members) < config.min_shot_frames_for_fixed_centre:
             continue
         centre = np.median([out[i].camera.centre for i in members], axis=0)
+        fixed = []
         for i in members:
             frame, pixels = out[i], fit_pixels[i]
-            scale = max(1.0, (2 * frame.camera.principal_point[1]) / 1080.0)
-            camera, line_fit = refine_camera(frame.camera, pixels, bands_px=(3.0 * scale,), loss_scale_px=scale,
-                                             fixed_centre=centre, fit_distortion=config.detection.fit_distortion, iterations=6)
+            camera, line_fit = _refit(frame.camera, pixels, config, centre, iterations=6)
             if np.isfinite(line_fit.rms_px) and line_fit.rms_px <= 1.5 * max(frame.rms_px or 0.0, 0.5):
                 out[i] = dataclasses.replace(frame, camera=camera, rms_px=line_fit.rms_px)
+                fixed.append(i)
+        if len(fixed) >= 5:
+            _smooth(out, fit_pixels, fixed, centre, config)
+
+
+def _refit(camera: PinholeCamera, pixels: np.ndarray, config: CameraTrackConfig, centre: np.ndarray, iterations: int):
+    s = camera.principal_point[1] * 2.0 / 1080.0
+    return refine_camera(camera, pixels, bands_px=(3.0 * s,), loss_scale_px=max(1.0, s), fixed_centre=centre,
+                         fit_distortion=config.detection.fit_distortion, iterations=iterations)
+
+
+def _smooth(out: list[FrameCamera], fit_pixels: list, members: list[int], centre: np.ndarray, config: CameraTrackConfig) -> None:
+    """Local quadratic (Savitzky-Golay) smoothing of [log f, rotation vector] along runs of
+    consecutive frames of one shot: noise goes, steady pans and zooms (even at a run's ends) stay."""
+    runs = np.split(np.array(members), np.nonzero(np.diff(members) > 1)[0] + 1)
+    for run in runs:
+        window = min(config.smooth_window_frames, len(run) - (1 - len(run) % 2))
+        if window < 5:
+            continue
+        params = np.array([out[i].camera.params()[:4] for i in run])
+        smooth = savgol_filter(params, window, polyorder=2, axis=0, mode="interp")
+        for i, p in zip(run, smooth):
+            frame = out[i]
+            camera = PinholeCamera.from_params(np.concatenate([p, centre]), frame.camera.principal_point, frame.camera.distortion)
+            _, before = _refit(frame.camera, fit_pixels[i], config, centre, iterations=0)
+            _, after = _refit(camera, fit_pixels[i], config, centre, iterations=0)
+            if after.rms_px <= 1.2 * before.rms_px + 0.05 and after.inlier_fraction >= before.inlier_fraction - 0.02:
+                out[i] = dataclasses.replace(frame, camera=camera, rms_px=after.rms_px)
 
 
 def save_camera_track(path: str | Path, track: CameraTrack) -> None:

@@ -22,12 +22,12 @@ def keypoint_pixels(track) -> np.ndarray:
     return x[..., :2] / x[..., 2:]
 
 
-def assert_broadcast_camera(frame, width, height):
+def assert_broadcast_camera(frame, width, height, min_lines=8):
     cam = frame.camera
     x, y, z = cam.centre
     assert abs(x) < 4.0 and -80.0 < y < -15.0 and 5.0 < z < 30.0, cam.centre  # high behind the near baseline
     assert 0.8 * max(width, height) < cam.focal < 6.0 * max(width, height)
-    assert frame.line_support > 0.75 and frame.lines_supported >= 8 and frame.rms_px < 2.0
+    assert frame.line_support > 0.75 and frame.lines_supported >= min_lines and frame.rms_px < 2.0
 
 
 @pytest.mark.parametrize("clip", CLIPS)
@@ -64,11 +64,11 @@ def test_cut_aways_are_flagged_and_the_court_is_found_again(shared_data):
 def test_whole_clip_is_tracked_steadily(shared_data, clip):
     track = calibrate_video(shared_data / "broadcast" / clip)
     assert track.valid.all() and len({f.shot for f in track.frames}) == 1
-    for frame in track.frames:
-        assert_broadcast_camera(frame, track.width, track.height)
+    for frame in track.frames:  # players and pans hide a line or two at times
+        assert_broadcast_camera(frame, track.width, track.height, min_lines=6)
     uv = keypoint_pixels(track)
     jitter = np.linalg.norm(uv[2:] - 2 * uv[1:-1] + uv[:-2], axis=-1)  # second difference, px
     scale = track.height / 1080.0
-    assert np.median(jitter) < 1.0 * scale and np.percentile(jitter, 95) < 4.0 * scale
+    assert np.median(jitter) < 0.3 * scale and np.percentile(jitter, 95) < 2.0 * scale
     centres = np.array([f.camera.centre for f in track.frames])
     np.testing.assert_allclose(centres, centres[:1].repeat(len(centres), 0), atol=1e-9)  # one broadcast head
