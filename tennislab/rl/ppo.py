@@ -56,6 +56,9 @@ class PPOConfig:
     entropy_coef: float = 0.0
     max_grad_norm: float = 1.0
     obs_normalization: bool = True
+    actor_output_gain: float = 0.01
+    """scale of the actor's initial output layer: a fresh policy acts ~0 (for imitation: plain PD
+    tracking of the reference, which already stands up far better than random offsets)"""
 
     def __post_init__(self) -> None:
         if self.horizon < 1 or self.num_mini_batches < 1 or self.num_epochs < 1 or not self.hidden_dims:
@@ -122,6 +125,10 @@ class Trainer:
         self.rsl_cfg = rsl_train_cfg(cfg)
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints both networks
             self.alg: PPO = PPO.construct_algorithm(env.get_observations(), env, self.rsl_cfg, "cpu")
+        output = [m for m in self.alg.actor.mlp if isinstance(m, torch.nn.Linear)][-1]
+        with torch.no_grad():
+            output.weight.mul_(cfg.actor_output_gain)
+            output.bias.zero_()
         self.progress = Progress()
         self.history: list[dict[str, float]] = []
 

@@ -1,5 +1,7 @@
 """rsl-rl through our adapter and trainer, on a toy task that needs no simulator."""
 
+import dataclasses
+
 import pytest
 import torch
 from rsl_rl.env import VecEnv
@@ -92,3 +94,8 @@ def test_exported_actor_acts_like_the_trained_one(tmp_path):
     trainer.alg.eval_mode()
     assert torch.allclose(actor(obs), trainer.alg.actor(obs))
     assert state["progress"]["iteration"] == 2
+
+
+def test_a_fresh_actor_starts_near_zero_actions():
+    trainer = Trainer(RslVecEnv(PointTask()), dataclasses.replace(SMALL, actor_output_gain=0.0), "unused")
+    assert trainer.alg.actor(policy_observation(torch.randn(8, 3) * 10)).abs().max() == 0
