@@ -282,7 +282,7 @@ class PointBuilder:
             start_xy = stance_centre
         else:
             start_xy = plan.recovery_xy.copy()
-            feet0 = self._ready_feet(start_xy, 0.28 * s)
+            feet0 = self._ready_feet(start_xy, 0.33 * s)
         for f in (0, 1):
             put(f, -1.0, -1.0, *feet0[f])
         xy_keys.append((0.0, start_xy))
@@ -334,7 +334,7 @@ class PointBuilder:
             t_end = min(t_end, plan.num_frames / FPS - 0.05)
             if t_end - after_hit > 0.35:
                 target = plan.recovery_xy
-                ready = self._ready_feet(target, 0.3 * s)
+                ready = self._ready_feet(target, 0.33 * s)
                 walk(ready, after_hit + 0.05, t_end, 1 if target[0] > here[0] else 0, rng.uniform(0.55, 0.7) * s)
                 xy_keys.append((t_end, target))
                 z_keys.append((t_end, self.ready_z))
