@@ -14,10 +14,13 @@ camera.json (written by `save_camera_track`, read by `load_camera_track`):
      "fps": float, "n_frames": int,
      "P": [3x4 nested list | null, ...],            # per frame, court metres -> pixels
      "frames": [{"status": "detected" | "tracked" | "no_court", "shot": int | null,
-                 "focal_px", "camera_centre" [3], "R" [3x3], "t" [3],
+                 "focal_px", "camera_centre" [3], "R" [3x3], "t" [3], "distortion_k",
                  "line_support", "lines_supported", "rms_px"} ...]}
 P = K [R | t] with K = [[f, 0, W/2], [0, f, H/2], [0, 0, 1]] and R a rotation (camera x right,
 y down, z forward), so (u, v, w) = P (x, y, z, 1) gives pixels u/w, v/w and w is the depth in metres.
+Pixel (i, j) is centred on (u, v) = (i, j). distortion_k is 0 unless lens distortion was fitted
+(CourtDetectionConfig.fit_distortion, for wide-angle fixed cameras); P is then the undistorted
+pinhole and PinholeCamera.project applies the distortion.
 """
 
 from __future__ import annotations
@@ -274,6 +277,7 @@ def save_camera_track(path: str | Path, track: CameraTrack) -> None:
             "camera_centre": None if cam is None else cam.centre,
             "R": None if cam is None else cam.rotation,
             "t": None if cam is None else cam.translation,
+            "distortion_k": None if cam is None else cam.distortion,
             "line_support": f.line_support,
             "lines_supported": f.lines_supported,
             "rms_px": f.rms_px,
@@ -302,7 +306,8 @@ def load_camera_track(path: str | Path) -> CameraTrack:
     for f in data["frames"]:
         cam = None
         if f["focal_px"] is not None:
-            cam = PinholeCamera(float(f["focal_px"]), pp, np.array(f["R"], dtype=float), np.array(f["camera_centre"], dtype=float))
+            cam = PinholeCamera(float(f["focal_px"]), pp, np.array(f["R"], dtype=float), np.array(f["camera_centre"], dtype=float),
+                                float(f.get("distortion_k") or 0.0))
         frames.append(FrameCamera(cam, f["status"], f["shot"], f["line_support"], f["lines_supported"], f["rms_px"]))
     return CameraTrack(int(data["width"]), int(data["height"]), float(data["fps"]), frames, data.get("video", ""))
 

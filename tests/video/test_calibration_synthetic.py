@@ -1,5 +1,8 @@
 """Calibration on frames rendered from a known camera: recover it, reject what is not a court."""
 
+import dataclasses
+
+import cv2
 import numpy as np
 import pytest
 
@@ -7,10 +10,12 @@ from tennislab.court.geometry import court_keypoints
 from tennislab.video.calibration import (
     PinholeCamera,
     camera_from_homography,
+    distort,
     focal_from_homography,
     ground_homography,
     look_at_camera,
     refine_camera,
+    undistort,
 )
 from tennislab.video.court_detection import CourtDetectionConfig, detect_court, fit_is_good, frame_lines
 from tennislab.video.court_render import render_court
@@ -88,3 +93,27 @@ def test_frames_without_a_court_give_no_good_fit():
     cfg = CourtDetectionConfig()
     for image in (crowd, blank):
         assert not fit_is_good(detect_court(image, cfg), cfg)
+
+
+def test_distortion_round_trip():
+    pts = np.random.default_rng(0).uniform(0, SIZE, (200, 2))
+    pp = (SIZE[0] / 2, SIZE[1] / 2)
+    for k in (-0.15, 0.05):
+        np.testing.assert_allclose(undistort(distort(pts, pp, k), pp, k), pts, atol=1e-9)
+    assert np.linalg.norm(distort(pts, pp, -0.15) - pp, axis=1).max() < np.linalg.norm(pts - pp, axis=1).max()  # barrel
+
+
+def test_wide_lens_distortion_is_fitted():
+    """A wide fixed camera (like the labelled court frames) seen through a barrel-distorting lens."""
+    truth = look_at_camera([0.0, -17.0, 4.5], [0.0, 0.0, 0.0], 420.0, SIZE, roll_deg=0.3)
+    k = -0.12
+    ideal = render_court(truth, SIZE, seed=3)
+    v, u = np.mgrid[0:SIZE[1], 0:SIZE[0]].astype(np.float32)
+    src = undistort(np.stack([u.ravel(), v.ravel()], axis=1), truth.principal_point, k).astype(np.float32)
+    image = cv2.remap(ideal, src[:, 0].reshape(u.shape), src[:, 1].reshape(u.shape), cv2.INTER_LINEAR)
+    distorted_truth = dataclasses.replace(truth, distortion=k)
+    config = CourtDetectionConfig(fit_distortion=True)
+    fit = detect_court(image, config)
+    assert fit is not None and fit_is_good(fit, config)
+    assert fit.camera.distortion == pytest.approx(k, abs=0.03)
+    assert keypoint_errors(fit.camera, distorted_truth).max() < 2.0

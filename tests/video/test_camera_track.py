@@ -1,6 +1,7 @@
 """Tracking a synthetic clip from a known, panning and zooming camera, with a cut-away in it;
 camera.json round trip; the calibrate command on a real file; unreadable videos."""
 
+import dataclasses
 import json
 
 import imageio_ffmpeg
@@ -64,6 +65,8 @@ def test_track_follows_the_camera_and_flags_the_cut_away(synthetic_track):
 
 def test_camera_json_round_trip(synthetic_track, tmp_path):
     _, track = synthetic_track
+    track = dataclasses.replace(track, frames=list(track.frames))
+    track.frames[1] = dataclasses.replace(track.frames[1], camera=dataclasses.replace(track.frames[1].camera, distortion=-0.07))
     path = tmp_path / "camera.json"
     save_camera_track(path, track)
     data = json.loads(path.read_text())
@@ -71,6 +74,8 @@ def test_camera_json_round_trip(synthetic_track, tmp_path):
     back = load_camera_track(path)
     np.testing.assert_allclose(back.projection_matrices(), track.projection_matrices(), atol=1e-9, equal_nan=True)
     assert [f.status for f in back.frames] == [f.status for f in track.frames]
+    X = court_keypoints()
+    np.testing.assert_allclose(back.frames[1].camera.project(X), track.frames[1].camera.project(X), atol=1e-9)  # distortion kept
     path.write_text('{"format": "something-else"}')
     with pytest.raises(UserError):
         load_camera_track(path)
