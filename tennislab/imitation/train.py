@@ -124,6 +124,7 @@ def run(args: TrainArgs) -> dict:
 
     def before_iteration(iteration: int) -> dict[str, float]:
         task.residual_scale = residual_scale_at(iteration, env_cfg.residual_scale, args.residual_anneal)
+        trainer.meta["env"]["residual_scale"] = task.residual_scale  # checkpoints hold the scale in use
         return {"residual_scale": task.residual_scale}
 
     try:

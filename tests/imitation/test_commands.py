@@ -54,6 +54,13 @@ def test_finetune_starts_from_a_checkpoint(sway_data, policy):
     assert state["meta"]["env"]["reward"]["power_weight"] > 0
 
 
+def test_annealed_residual_scale_is_saved_and_used(sway_data, policy):
+    out = sway_data / "annealed"
+    assert main(["imitate", "train", str(sway_data / "data"), "--out", str(out), "--iterations", "2",
+                 "--residual-anneal", "0", "1", *TINY]) == 0
+    assert read_checkpoint(out / LATEST)["meta"]["env"]["residual_scale"] == 0.0
+
+
 def test_correct_writes_valid_corrected_clips(sway_data, policy, sway_clips):
     out = sway_data / "corrected"
     summary = correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1))
