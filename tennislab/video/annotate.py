@@ -169,12 +169,18 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
     source_key = _key(str(path.resolve()), stat.st_size, stat.st_mtime_ns, args.max_frames)
     shape = BodyShape(height_m=args.player_height_m)
     timings: dict[str, float] = {}
+    cpu_timings: dict[str, float] = {}
+
+    def timed(name: str, work: Callable[[], Any]) -> Any:
+        """Run one stage, recording wall seconds and this process's CPU seconds (all threads)."""
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = work()
+        timings[name] = round(time.perf_counter() - t0, 3)
+        cpu_timings[name] = round(time.process_time() - c0, 3)
+        return out
 
     def stage(name: str, key: str, compute: Callable[[], dict[str, np.ndarray]]) -> dict[str, np.ndarray]:
-        t0 = time.perf_counter()
-        out = _cached(cache_dir / f"{name}.npz", key, compute)
-        timings[name] = round(time.perf_counter() - t0, 3)
-        return out
+        return timed(name, lambda: _cached(cache_dir / f"{name}.npz", key, compute))
 
     cam_key = _key(source_key, str(args.camera))
     camera_json = cache_dir / CAMERA_FILE
@@ -228,7 +234,7 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
         "root_x_range": [_rounded(v) for v in _span(root["root_pos"][valid, 0])],
         "root_y_range": [_rounded(v) for v in _span(root["root_pos"][valid, 1])],
         "handedness": handedness, "handedness_source": handedness_from, "contacts": [c.frame for c in contacts], "contacts_source": contacts_source,
-        "seconds": timings,
+        "seconds": timings, "cpu_seconds": cpu_timings,
     }
     clip = MotionClip(
         fps=info.fps, root_pos=root["root_pos"], rotations=root["rotations"], shape=shape, source="video",
@@ -239,10 +245,8 @@ def annotate_video(path: Path, args: AnnotateArgs, cache_dir: Path, labels: Opti
               "detection_rate": report["detection_rate"], "reprojection_px_median": report["reprojection_px_median"]},
     )
     if args.overlay:
-        t0 = time.perf_counter()
-        write_overlay(args.out / "overlays" / f"{path.stem}.mp4", iter_frames(path, stop=len(cameras)), info.fps,
-                      cameras, track["keypoints2d"], joints, valid)
-        timings["overlay"] = round(time.perf_counter() - t0, 3)
+        timed("overlay", lambda: write_overlay(args.out / "overlays" / f"{path.stem}.mp4", iter_frames(path, stop=len(cameras)),
+                                               info.fps, cameras, track["keypoints2d"], joints, valid))
     return VideoResult(clip, camera_record(info, cameras, camera_json), info, report)
 
 

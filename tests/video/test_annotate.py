@@ -94,3 +94,18 @@ def test_no_court_and_no_readable_video_leave_no_output(paris, tmp_path):
     assert not (out / "dataset.json").exists() and not (out / "camera.json").exists()
     with pytest.raises(UserError, match="distinct"):
         run(AnnotateArgs(videos=(video, video), out=out))
+
+
+@pytest.mark.slow
+def test_full_clips_end_to_end(shared_data, tmp_path):
+    """All real clips through calibration and every stage: the player is tracked and moves plausibly."""
+    videos = tuple(sorted((shared_data / "broadcast").glob("*.mp4")))
+    out = tmp_path / "out"
+    run(AnnotateArgs(videos=videos, out=out, overlay=False))
+    report = json.loads((out / "report.json").read_text())
+    assert not report["failed"]
+    for stem, r in report["videos"].items():
+        assert r["detection_rate"] > 0.6, stem
+        assert r["reprojection_px_median"] < 8.0 * r["size"][1] / 1080, stem
+        assert r["root_speed_mps_max"] < 8.0, stem
+        assert r["root_y_range"][1] < 0.5 and r["root_y_range"][0] > -BASELINE_Y - 7, stem
