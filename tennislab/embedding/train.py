@@ -7,13 +7,15 @@ instead of the data's, so it learns to recover from its own errors as in a rollo
 reconstruction + beta KL + phase_weight * phase (labelled frames only).
 
 Outputs: CKPT (the model for inference, see rollout.MotionEmbedding), CKPT with suffix
-.resume.pt (model, optimiser and step, for --resume), config.json and metrics.json beside CKPT.
+.resume.pt (model, optimiser and step, for --resume), config.json and manifest.json beside CKPT.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import shlex
+import sys
 import time
 from pathlib import Path
 from typing import Optional
@@ -23,7 +25,8 @@ import torch
 import tyro
 from tqdm import tqdm
 
-from tennislab.config import to_dict, write_resolved_config
+from tennislab.benchmark import machine_description
+from tennislab.config import RESOLVED_CONFIG_NAME, to_dict, write_resolved_config
 from tennislab.embedding.data import MotionData, Windows, load_motion_data
 from tennislab.embedding.features import POSE_DIM, Normalizer, feature_positions
 from tennislab.embedding.model import ModelConfig, MotionVAE, kl_divergence
@@ -35,6 +38,7 @@ from tennislab.motion.dataset import load_dataset
 from tennislab.motion.metrics import jitter_terms
 
 MAX_START_POSES = 256
+MANIFEST_NAME = "manifest.json"
 READY_PHASE_RAD = 0.2
 """frames whose labelled phase is this close to 0 (the opponent's contact) are ready poses"""
 
@@ -44,7 +48,7 @@ class TrainConfig:
     dataset: tyro.conf.Positional[Path]
     """motion dataset folder (generated, imported or physically corrected motion)"""
     out: Path
-    """checkpoint to write (.pt); config.json, metrics.json and a .resume.pt go beside it"""
+    """checkpoint to write (.pt); config.json, manifest.json and a .resume.pt go beside it"""
     style: Optional[str] = None
     """train on the clips of this player style only (rh1, rh2, lh2); the dataset must hold one style otherwise"""
     model: ModelConfig = ModelConfig()
@@ -74,6 +78,8 @@ class TrainConfig:
     quality_seconds: float = 30.0
     """length of the random-latent rollouts measured at the end of training (0: skip)"""
     progress: bool = True
+    note: str = ""
+    """free text for the manifest (e.g. how this run differs from the paper's)"""
 
     def validate(self) -> None:
         if self.out.suffix != ".pt":
@@ -247,7 +253,7 @@ def train(cfg: TrainConfig) -> MotionEmbedding:
         torch.nn.utils.clip_grad_norm_(model.parameters(), 1.0)
         optimizer.step()
         if step % 20 == 0:
-            bar.set_postfix(loss=f"{float(loss):.3f}", recon=f"{parts['recon']:.3f}", kl=f"{parts['kl']:.3f}", phase=f"{parts['phase']:.3f}")
+            bar.set_postfix(loss=f"{loss.item():.3f}", recon=f"{parts['recon']:.3f}", kl=f"{parts['kl']:.3f}", phase=f"{parts['phase']:.3f}")
         if (step + 1) % cfg.checkpoint_every == 0 and step + 1 < cfg.steps:
             checkpoint(step + 1)
     bar.close()
@@ -258,8 +264,37 @@ def train(cfg: TrainConfig) -> MotionEmbedding:
         metrics["rollout"] = dataclasses.asdict(rollout_quality(embedding, cfg.quality_seconds, seed=cfg.seed))
     embedding.info["metrics"] = metrics
     save_checkpoint(cfg.out, embedding.to_checkpoint())
-    write_json(cfg.out.parent / "metrics.json", {**metrics, "data": {k: v for k, v in info.items() if k != "history"}})
+    write_json(cfg.out.parent / MANIFEST_NAME, manifest(cfg.out, sys.argv))
     return embedding
+
+
+def manifest(checkpoint: Path, argv: list[str]) -> dict:
+    """What a trained checkpoint is: the command, its data, how much it saw, time, machine, metrics."""
+    embedding = MotionEmbedding.load(checkpoint)
+    info = embedding.info
+    config = json.loads((checkpoint.parent / RESOLVED_CONFIG_NAME).read_text())["config"]
+    dataset = load_dataset(info["dataset"]) if Path(info["dataset"]).exists() else None
+    steps = int(info["steps"])
+    return {
+        "command": shlex.join(["tennislab", *argv[1:]] if argv and argv[0].endswith("tennislab") else argv),
+        "checkpoint": checkpoint.name,
+        "checkpoint_bytes": checkpoint.stat().st_size,
+        "style": embedding.style,
+        "data": {
+            "dataset": info["dataset"],
+            "dataset_info": None if dataset is None else dataset.info,
+            "minutes": None if dataset is None else round(dataset.select(style=embedding.style).duration_s / 60.0, 2),
+            **{k: info[k] for k in ("train_clips", "held_out_clips", "train_frames", "held_out_frames",
+                                    "labelled_train_frames", "known_train_frames", "data_jitter")},
+        },
+        "samples": {"steps": steps, "batch_size": config["batch_size"], "window": config["window"],
+                    "predicted_frames": steps * config["batch_size"] * config["window"]},
+        "model": {**config["model"], "parameters": sum(p.numel() for p in embedding.model.parameters())},
+        "wall_time_s": info["train_seconds"],
+        "machine": machine_description(),
+        "note": config.get("note", ""),
+        "metrics": info.get("metrics", {}),
+    }
 
 
 def _load_resume(cfg: TrainConfig) -> dict:
@@ -280,4 +315,4 @@ def run(cfg: TrainConfig) -> None:
     """CLI entry: train and print where everything went."""
     embedding = train(cfg)
     print(json.dumps(embedding.info["metrics"], indent=2))
-    print(f"wrote {cfg.out} ({cfg.steps} steps, {embedding.info['train_seconds']:.0f} s)")
+    print(f"wrote {cfg.out} ({cfg.steps} steps, {embedding.info['train_seconds']:.0f} s) and {cfg.out.parent / MANIFEST_NAME}")

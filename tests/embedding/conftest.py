@@ -4,6 +4,9 @@ import numpy as np
 import pytest
 import torch
 
+from tennislab.embedding.model import ModelConfig
+from tennislab.embedding.train import TrainConfig, train
+
 from tennislab.humanoid.skeleton import NUM_JOINTS
 from tennislab.kinematics.rotations import euler_xyz_to_quat
 from tennislab.motion.clip import Contact, MotionClip
@@ -44,3 +47,30 @@ def rally_dataset(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("rallies") / "data"
     write_dataset(root, (rally_clip(s) for s in range(6)), info={"generator": "tests"})
     return root
+
+
+@pytest.fixture
+def make_rally():
+    return rally_clip
+
+
+TINY = ModelConfig(latent_dim=8, encoder_hidden=48, num_experts=2, expert_hidden=48, gate_hidden=16)
+
+
+def _tiny_config(dataset, out, **kw) -> TrainConfig:
+    base = dict(model=TINY, steps=40, batch_size=16, window=4, lr=2e-3, checkpoint_every=20,
+                quality_seconds=2.0, progress=False, labelled_fraction=0.5, held_out_fraction=0.2)
+    return TrainConfig(dataset=dataset, out=out, **{**base, **kw})
+
+
+@pytest.fixture(scope="session")
+def tiny_config():
+    """TrainConfig for a net small enough to train in seconds on the synthetic rallies."""
+    return _tiny_config
+
+
+@pytest.fixture(scope="session")
+def trained(rally_dataset, tmp_path_factory):
+    """(MotionEmbedding, checkpoint path) of a tiny net trained for 40 steps."""
+    out = tmp_path_factory.mktemp("run") / "m" / "mvae.pt"
+    return train(_tiny_config(rally_dataset, out)), out
