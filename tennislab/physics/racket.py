@@ -31,7 +31,7 @@ from tennislab.physics.ball import MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_
 from tennislab.physics.surface import sphere_impact
 
 _CERTIFY_SAMPLES = 32
-_FALLBACK_SAMPLES = 512
+_FALLBACK_SAMPLES = 1024
 _BISECTIONS = 30
 
 
@@ -47,8 +47,9 @@ class RacketHead:
     """mass the ball meets at the contact (inf: the racket's motion over the step is prescribed)"""
     contact_tolerance_m: float = 1e-4
     """a gap below this counts as touching"""
-    max_iterations: int = 400
-    """cap on advancement steps; only near misses within ~1 mm of the head take more than ~50"""
+    max_iterations: int = 64
+    """advancement steps before the rest of the step is densely sampled instead (only near misses
+    within about a millimetre of the head creep that long)"""
 
 
 @dataclasses.dataclass
