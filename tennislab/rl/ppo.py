@@ -284,10 +284,11 @@ def load_actor(path: str | Path) -> tuple[MLPModel, dict[str, Any]]:
     return actor, state
 
 
-def export_actor(checkpoint: str | Path, out: str | Path) -> Path:
-    """A small copy of a checkpoint for inference: the actor (with its normaliser) and the configs."""
+def export_policy(checkpoint: str | Path, out: str | Path) -> Path:
+    """A third-size copy of a checkpoint without the optimiser state: enough to run the actor and
+    to start further training from it (--init-from; Adam's moments start afresh)."""
     state = read_checkpoint(checkpoint)
-    keep = {k: v for k, v in state.items() if k not in ("critic_state_dict", "optimizer_state_dict")}
+    keep = {k: v for k, v in state.items() if k != "optimizer_state_dict"}
     with atomic_path(out) as tmp:
         torch.save(keep, tmp)
     return Path(out)

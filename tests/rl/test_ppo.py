@@ -7,7 +7,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
-from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_actor, load_actor, read_checkpoint
+from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_policy, load_actor, read_checkpoint
 from tennislab.rl.vecenv import POLICY_GROUP, RslVecEnv, policy_observation
 
 
@@ -87,13 +87,16 @@ def test_ppo_learns_the_toy_task(tmp_path):
 def test_exported_actor_acts_like_the_trained_one(tmp_path):
     trainer = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path)
     trainer.train(2, show_progress=False)
-    small = export_actor(tmp_path / LATEST, tmp_path / "policy.pt")
+    small = export_policy(tmp_path / LATEST, tmp_path / "policy.pt")
     assert "optimizer_state_dict" not in read_checkpoint(small)
     actor, state = load_actor(small)
     obs = policy_observation(torch.randn(5, 3))
     trainer.alg.eval_mode()
     assert torch.allclose(actor(obs), trainer.alg.actor(obs))
     assert state["progress"]["iteration"] == 2
+    further = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "further")
+    further.load(small, weights_only=True)  # the export also starts further training
+    assert torch.allclose(further.alg.actor(obs), actor(obs))
 
 
 def test_a_fresh_actor_starts_near_zero_actions():
