@@ -8,9 +8,15 @@
    roughly horizontal (baselines, service lines) and the other (side and centre lines).
 3. Model search: every ordered pair of horizontal image lines against every ordered pair of
    horizontal court lines, times the same for the other direction, gives a homography from four
-   line intersections. All hypotheses are scored at once (batched) by how many projected court-line
-   samples land on white pixels; the best few are turned into cameras, refined on the line pixels
-   (tennislab.video.calibration.refine_camera) and re-scored.
+   line intersections (hypotheses with the court mirrored, upside down or tiny are dropped). All
+   are scored at once (batched) by Farin's measure: image pixels of the projected court lines on
+   white minus half of those off white. The best distinct few become cameras, are refined on the
+   line pixels (tennislab.video.calibration.refine_camera) and re-scored; `fit_is_good` then
+   decides whether the frame shows a court at all.
+
+Before the search, the side/centre-line candidates are filtered to those through one common
+vanishing point, and baseline/service-line candidates are ranked by their length between the
+outermost side lines, which keeps stands, fences and boards out of the combinatorics.
 """
 
 from __future__ import annotations

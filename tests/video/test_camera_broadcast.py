@@ -2,7 +2,6 @@
 the fit must explain the white lines, the camera must be a plausible broadcast camera, the track
 must be steady, and frames with no court (real crowd and cut-away views) must come out null."""
 
-import itertools
 
 import cv2
 import numpy as np
