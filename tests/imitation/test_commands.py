@@ -78,3 +78,15 @@ def test_correct_writes_valid_corrected_clips(sway_data, policy, sway_clips):
     assert {"jitter_1e3_m_s3", "foot_sliding_cm"} <= set(written["before"]) and summary["mpjpe_m"] == written["mpjpe_m"]
     with pytest.raises(UserError):  # never into a non-empty folder
         correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1))
+
+
+def test_bad_inputs_are_one_line_errors(sway_data, tmp_path, capsys):
+    data = str(sway_data / "data")
+    assert main(["imitate", "correct", data, "--policy", str(tmp_path / "none.pt"), "--out", str(tmp_path / "o")]) == 2
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    assert main(["imitate", "correct", data, "--policy", str(tmp_path / "junk.pt"), "--out", str(tmp_path / "o")]) == 2
+    assert main(["imitate", "train", str(tmp_path), "--out", str(tmp_path / "run"), *TINY]) == 2  # no dataset there
+    assert main(["imitate", "train", data, "--out", str(tmp_path / "run"), "--resume", *TINY]) == 2
+    err = capsys.readouterr().err
+    assert "no checkpoint" in err and "not a readable checkpoint" in err and "nothing to resume" in err
+    assert "Traceback" not in err and not (tmp_path / "o").exists()
