@@ -72,13 +72,12 @@ class PlayerTrack:
 
     @classmethod
     def empty(cls, num_frames: int) -> "PlayerTrack":
-        nan = np.full
         return cls(
-            keypoints2d=nan((num_frames, NUM_LANDMARKS, 3), np.nan),
-            world_landmarks=nan((num_frames, NUM_LANDMARKS, 3), np.nan),
-            ground_xy=nan((num_frames, 2), np.nan),
+            keypoints2d=np.full((num_frames, NUM_LANDMARKS, 3), np.nan),
+            world_landmarks=np.full((num_frames, NUM_LANDMARKS, 3), np.nan),
+            ground_xy=np.full((num_frames, 2), np.nan),
             found=np.zeros(num_frames, dtype=bool),
-            crops=nan((num_frames, 3), np.nan),
+            crops=np.full((num_frames, 3), np.nan),
         )
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -87,6 +86,8 @@ class PlayerTrack:
 
 @dataclasses.dataclass(frozen=True)
 class Detection:
+    """One accepted pose: landmarks in full-frame pixels, where it stands, how player-like it looked."""
+
     keypoints2d: np.ndarray
     world_landmarks: np.ndarray
     ground_xy: np.ndarray
@@ -139,10 +140,10 @@ class _Estimator:
         self._pose.close()
 
 
-def ankle_ground_point(P: np.ndarray, keypoints2d: np.ndarray) -> np.ndarray:
-    """Court xy under the midpoint of the ankles (..., 2), from image keypoints (..., 33, 3)."""
+def ankle_ground_point(P: np.ndarray, keypoints2d: np.ndarray, height: float = 0.0) -> np.ndarray:
+    """Court xy (..., 2) where the ray through the ankles' image midpoint meets the plane z = height."""
     ankles = 0.5 * (keypoints2d[..., L_ANKLE, :2] + keypoints2d[..., R_ANKLE, :2])
-    return ground_point(P, ankles, 0.0)
+    return ground_point(P, ankles, height)
 
 
 class NearPlayerTracker:

@@ -18,8 +18,7 @@ import torch
 from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, BodyShape, ankle_height, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics, joint_angles_to_rotations, rotations_to_joint_angles
 from tennislab.video.ik import MAPPED_JOINTS, landmarks_to_joints
-from tennislab.video.player_track import L_ANKLE, R_ANKLE
-from tennislab.video.projection import ground_point
+from tennislab.video.player_track import ankle_ground_point
 
 _ANKLES = (JOINT_INDEX["L_Ankle"], JOINT_INDEX["R_Ankle"])
 
@@ -79,8 +78,7 @@ def initial_root(rotations: np.ndarray, keypoints2d: np.ndarray, cameras: np.nda
     if not ok.any():
         raise ValueError("no frame with both a camera and a detected player")
     h = ankle_height(shape)
-    ankles_uv = 0.5 * (keypoints2d[ok, L_ANKLE, :2] + keypoints2d[ok, R_ANKLE, :2])
-    ground = ground_point(cameras[ok], ankles_uv, h)
+    ground = ankle_ground_point(cameras[ok], keypoints2d[ok], h)
     rel_ankles = rel[ok][:, list(_ANKLES)]
     root = np.zeros((len(found), 3))
     root[ok, :2] = ground - rel_ankles[..., :2].mean(axis=1)
