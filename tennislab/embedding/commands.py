@@ -11,6 +11,7 @@ import numpy as np
 import torch
 import tyro
 
+from tennislab.embedding.rollout import LATENT_CORRELATION
 from tennislab.errors import UserError
 from tennislab.motion.clip import save_clip
 
@@ -28,6 +29,8 @@ class SampleArgs:
     latents: Optional[Path] = None
     """a latent sequence (.npy, frames x latent size) to decode instead of random latents"""
     seed: int = 0
+    latent_correlation: float = LATENT_CORRELATION
+    """frame-to-frame correlation of the random latents, in [0, 1) (0: an independent draw each frame)"""
     start: Optional[int] = None
     """index of the checkpoint's ready pose to start from (default: one at random)"""
     camera: str = "follow"
@@ -64,7 +67,7 @@ def sample(args: SampleArgs) -> None:
     frames = len(latents) if latents is not None else int(round(seconds * embedding.fps))
     if frames < 1:
         raise UserError("nothing to generate: the length is under one frame")
-    clip = rollout_clip(embedding, frames, latents=latents, seed=args.seed, start_index=args.start)
+    clip = rollout_clip(embedding, frames, latents=latents, seed=args.seed, start_index=args.start, correlation=args.latent_correlation)
     if args.out.suffix == ".npz":
         save_clip(args.out, clip)
         print(f"wrote {clip.num_frames} frames ({clip.duration_s:.1f} s, {sum(c.own for c in clip.contacts)} own contacts by phase) to {args.out}")

@@ -4,8 +4,7 @@ Encoder q(z | x_t, x_{t-1}): an ELU MLP. Decoder p(x_t, phase_t | z, x_{t-1}): a
 experts whose gating network (a 64-64 ELU MLP of z and x_{t-1}) blends the experts' layers
 (MANN-style); z is fed to every decoder layer, so the decoder cannot learn to ignore it by
 burying it under the pose. All poses are normalised features (features.py); the decoder's output
-is the normalised next pose followed by (sin, cos) of its phase; by default the experts predict
-the change from the previous pose (ModelConfig.residual).
+is the normalised next pose followed by (sin, cos) of its phase (or, with ModelConfig.residual, the change from the previous pose).
 """
 
 from __future__ import annotations
@@ -33,10 +32,10 @@ class ModelConfig:
     """width of each expert's two hidden layers"""
     gate_hidden: int = 64
     """width of the gating network's two ELU layers"""
-    residual: bool = True
-    """decode the next pose as the previous pose plus a predicted change (False: the pose itself).
-    Copying the pose through the experts costs a small net most of its error, and that error
-    shows as frame-to-frame jitter in a rollout; a change is small and smooth to predict."""
+    residual: bool = False
+    """decode the next pose as the previous pose plus a predicted change, instead of the pose
+    itself. Off by default: with it, our short CPU runs fitted better but their rollouts diverged
+    (errors integrate); predicting the global pose itself keeps rollouts on the court."""
 
     def validate(self) -> None:
         for name in ("latent_dim", "encoder_hidden", "num_experts", "expert_hidden", "gate_hidden"):

@@ -15,7 +15,7 @@ import torch
 from tennislab.court.geometry import BASELINE_Y, DOUBLES_HALF_WIDTH, RUNOFF_BEHIND, RUNOFF_SIDE
 from tennislab.embedding.data import ClipFeatures
 from tennislab.embedding.features import POSE_DIM
-from tennislab.embedding.rollout import MotionEmbedding, rollout_batch, start_features
+from tennislab.embedding.rollout import LATENT_CORRELATION, MotionEmbedding, random_latents, rollout_batch, start_features
 from tennislab.humanoid.skeleton import JOINT_INDEX, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics
 from tennislab.motion.metrics import jitter
@@ -32,6 +32,7 @@ DATA_BOX_MARGIN_M = 1.0
 class RolloutQuality:
     rollouts: int
     seconds: float
+    latent_correlation: float
     finite: bool
     on_court_fraction: float
     """frames whose root is on the player's half of the court or its surround"""
@@ -47,17 +48,19 @@ class RolloutQuality:
     """10^3 m/s^3, the training data's, as measured when training"""
 
 
-def rollout_quality(embedding: MotionEmbedding, seconds: float = 30.0, rollouts: int = 16, seed: int = 0) -> RolloutQuality:
-    """Roll `rollouts` characters for `seconds` with standard-normal latents and measure them."""
+def rollout_quality(
+    embedding: MotionEmbedding, seconds: float = 30.0, rollouts: int = 16, seed: int = 0, correlation: float = LATENT_CORRELATION
+) -> RolloutQuality:
+    """Roll `rollouts` characters for `seconds` with random latents (random_latents) and measure them."""
     generator = torch.Generator().manual_seed(seed)
     frames = int(round(seconds * embedding.fps))
     start = start_features(embedding, rollouts, generator)
-    latents = torch.randn(frames, rollouts, embedding.latent_dim, generator=generator)
+    latents = random_latents(frames, rollouts, embedding.latent_dim, generator, correlation)
     root, rotations, _ = rollout_batch(embedding, latents, start)
     finite = bool(torch.isfinite(root).all() and torch.isfinite(rotations).all())
     if not finite:
         nan = float("nan")
-        return RolloutQuality(rollouts, seconds, False, 0.0, 0.0, 0.0, nan, nan, float(embedding.info["data_jitter"]))
+        return RolloutQuality(rollouts, seconds, correlation, False, 0.0, 0.0, 0.0, nan, nan, float(embedding.info["data_jitter"]))
     positions, _ = forward_kinematics(root.double(), rotations.double(), joint_offsets(embedding.shape))
     xy = root[..., :2].double()
     on_court = (xy[..., 0].abs() <= DOUBLES_HALF_WIDTH + RUNOFF_SIDE) & (xy[..., 1] < 0) & (xy[..., 1] >= -(BASELINE_Y + RUNOFF_BEHIND))
@@ -73,6 +76,7 @@ def rollout_quality(embedding: MotionEmbedding, seconds: float = 30.0, rollouts:
     return RolloutQuality(
         rollouts=rollouts,
         seconds=seconds,
+        latent_correlation=correlation,
         finite=True,
         on_court_fraction=float(on_court.double().mean()),
         upright_fraction=float(upright.double().mean()),

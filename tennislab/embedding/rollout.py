@@ -147,6 +147,28 @@ class Rollout:
         return frame
 
 
+LATENT_CORRELATION = 0.95
+"""default frame-to-frame correlation of random latents (see random_latents)"""
+
+
+def random_latents(frames: int, batch: int, dim: int, generator: torch.Generator, correlation: float = LATENT_CORRELATION) -> Tensor:
+    """(frames, batch, dim) random latents: each frame's a draw from the VAE's prior N(0, I),
+    correlated with the frame before by `correlation` (an AR(1) process, z_t = c z_{t-1} +
+    sqrt(1 - c^2) e_t). Independent draws every frame (correlation 0) change the transition at
+    30 Hz and make the motion jerky; the original code drove recovery with a latent random walk,
+    and this is a random walk that stays on the prior."""
+    if not 0.0 <= correlation < 1.0:
+        raise UserError(f"latent correlation must be in [0, 1), got {correlation}")
+    noise = torch.randn(frames, batch, dim, generator=generator)
+    if frames == 0:
+        return noise
+    keep = (1.0 - correlation**2) ** 0.5
+    out = [noise[0]]
+    for e in noise[1:]:
+        out.append(correlation * out[-1] + keep * e)
+    return torch.stack(out)
+
+
 def start_features(embedding: MotionEmbedding, count: int, generator: torch.Generator, index: Optional[int] = None) -> Tensor:
     """(count, 288) ready poses: the one at `index`, or drawn at random from the checkpoint's."""
     n = embedding.start_poses.shape[0]
@@ -187,17 +209,23 @@ def phase_contacts(phase: np.ndarray) -> list[Contact]:
 
 
 def rollout_clip(
-    embedding: MotionEmbedding, frames: int, latents: Optional[Tensor] = None, seed: int = 0, start_index: Optional[int] = None
+    embedding: MotionEmbedding,
+    frames: int,
+    latents: Optional[Tensor] = None,
+    seed: int = 0,
+    start_index: Optional[int] = None,
+    correlation: float = LATENT_CORRELATION,
 ) -> MotionClip:
     """One character rolled out for `frames` decoded frames into a MotionClip.
 
-    Random latents are standard normal (the VAE's prior); a given latent sequence (frames,
+    Random latents come from random_latents (`correlation`); a given latent sequence (frames,
     latent_dim) replaces them. The clip's contacts are read off the predicted phase, and the
     phase itself is kept in `meta["phase"]`.
     """
     generator = torch.Generator().manual_seed(seed)
+    latents_given = latents is not None
     if latents is None:
-        latents = torch.randn(frames, 1, embedding.latent_dim, generator=generator)
+        latents = random_latents(frames, 1, embedding.latent_dim, generator, correlation)
     else:
         if latents.dim() != 2 or latents.shape[1] != embedding.latent_dim:
             raise UserError(f"a latent sequence must be (frames, {embedding.latent_dim}), got {tuple(latents.shape)}")
@@ -219,5 +247,5 @@ def rollout_clip(
         handedness=embedding.handedness,
         backhand=embedding.backhand,
         contacts=phase_contacts(theta),
-        meta={"name": "mvae_rollout", "generator": "tennislab.embedding", "seed": seed, "phase": [round(float(t), 4) for t in theta]},
+        meta={"name": "mvae_rollout", "generator": "tennislab.embedding", "seed": seed, "latent_correlation": None if latents_given else correlation, "phase": [round(float(t), 4) for t in theta]},
     )

@@ -259,13 +259,22 @@ def train(cfg: TrainConfig) -> MotionEmbedding:
     bar.close()
     checkpoint(cfg.steps)
     model.eval()
-    metrics = {"steps": cfg.steps, "train_seconds": embedding.info["train_seconds"], **history[-1]}
-    if cfg.quality_seconds > 0:
-        metrics["rollout"] = dataclasses.asdict(rollout_quality(embedding, cfg.quality_seconds, seed=cfg.seed))
-    embedding.info["metrics"] = metrics
-    save_checkpoint(cfg.out, embedding.to_checkpoint())
+    measure(embedding, cfg.out, cfg.quality_seconds, cfg.seed)
     write_json(cfg.out.parent / MANIFEST_NAME, manifest(cfg.out, sys.argv))
     return embedding
+
+
+def measure(embedding: MotionEmbedding, out: Path, quality_seconds: float, seed: int) -> dict:
+    """Final metrics into the checkpoint: held-out phase error (last evaluation) and random-latent
+    rollouts, with correlated latents (the default for sampling) and independent ones."""
+    embedding.model.eval()
+    metrics = {"steps": embedding.info["steps"], "train_seconds": embedding.info["train_seconds"], **embedding.info["history"][-1]}
+    if quality_seconds > 0:
+        metrics["rollout"] = dataclasses.asdict(rollout_quality(embedding, quality_seconds, seed=seed))
+        metrics["rollout_independent_latents"] = dataclasses.asdict(rollout_quality(embedding, quality_seconds, seed=seed, correlation=0.0))
+    embedding.info["metrics"] = metrics
+    save_checkpoint(out, embedding.to_checkpoint())
+    return metrics
 
 
 def manifest(checkpoint: Path, argv: list[str]) -> dict:

@@ -49,7 +49,7 @@ def test_bad_sizes_are_refused():
 
 def test_residual_decoder_predicts_the_change():
     torch.manual_seed(0)
-    residual, direct = MotionVAE(SMALL), MotionVAE(ModelConfig(**{**SMALL.__dict__, "residual": False}))
+    residual, direct = MotionVAE(ModelConfig(**{**SMALL.__dict__, "residual": True})), MotionVAE(SMALL)
     direct.load_state_dict(residual.state_dict())
     z, c = torch.randn(5, 8), torch.randn(5, POSE_DIM)
     a, b = residual.decode(z, c), direct.decode(z, c)

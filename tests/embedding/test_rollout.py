@@ -95,3 +95,16 @@ def test_sample_renders_an_mp4(trained, tmp_path):
     out = tmp_path / "s.mp4"
     assert main(["embed", "sample", str(ckpt), "--seconds", "1", "--out", str(out), "--width", "320", "--height", "180"]) == 0
     assert out.stat().st_size > 1000
+
+
+def test_random_latents_stay_on_the_prior_with_the_asked_correlation():
+    from tennislab.embedding.rollout import random_latents
+
+    g = torch.Generator().manual_seed(0)
+    for c in (0.0, 0.9):
+        z = random_latents(4000, 4, 16, g, c)
+        assert abs(float(z.std()) - 1.0) < 0.03 and abs(float(z.mean())) < 0.03
+        lag1 = float((z[1:] * z[:-1]).mean())
+        assert abs(lag1 - c) < 0.03
+    with pytest.raises(UserError):
+        random_latents(10, 1, 4, g, 1.0)
