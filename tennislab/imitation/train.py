@@ -30,7 +30,9 @@ from tennislab.rl.vecenv import RslVecEnv
 
 Stage = Literal["pretrain", "finetune"]
 FINETUNE_POWER_WEIGHT = 1e-8
-"""power penalty coefficient of fine-tuning (W^-2)"""
+"""power penalty coefficient of fine-tuning (W^-2). Measured on the generated rh1 library early in
+fine-tuning: sum_j (qdot_j tau_j)^2 averages ~5e5 W^2, so the penalty is ~0.005 per step against
+tracking rewards of 0.15-0.2: it shapes, it does not dominate."""
 
 
 @dataclasses.dataclass
