@@ -107,9 +107,11 @@ def test_calibrate_command_on_an_encoded_clip(tmp_path):
     assert (info.width, info.height, info.fps) == (960, 540, 25.0)
     assert len(list(iter_frames(clip))) == 3
     out = tmp_path / "out"
-    assert main(["calibrate", str(clip), "--out", str(out)]) == 0
+    assert main(["calibrate", str(clip), "--out", str(out), "--overlay"]) == 0
     track = load_camera_track(out / "camera.json")
     assert (out / "config.json").is_file() and track.valid.all()
+    overlay = list(iter_frames(out / "camera_overlay.mp4"))
+    assert len(overlay) == 3 and overlay[0].shape == (540, 960, 3)
     err = np.linalg.norm(track.frames[2].camera.project(court_keypoints()) - cams[2].project(court_keypoints()), axis=1)
     assert err.max() < 2.0  # through a lossy encoder
 
