@@ -138,3 +138,6 @@ def test_cli_writes_a_dataset_and_refuses_bad_input(tmp_path):
         run(GenerateArgs(out=out, style="lh2", minutes=0.05))
     with pytest.raises(UserError, match="positive"):
         run(GenerateArgs(out=tmp_path / "other", minutes=0.0))
+    with pytest.raises(UserError, match="unknown style"):
+        generate_clips("rh3", 1.0)
+    assert not (tmp_path / "other").exists()

@@ -15,12 +15,18 @@ import numpy as np
 from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, ankle_height, rest_positions
 from tennislab.motion.generator import footwork
 from tennislab.motion.generator.footwork import Plant
-from tennislab.motion.generator.plan import FPS, PointPlan, Shot
-from tennislab.motion.generator.poses import TEMPLATES, RacketPoints, contact_key, template_angles
+from tennislab.motion.generator.plan import FPS, PointPlan
+from tennislab.motion.generator.poses import TEMPLATES, RacketPoints, template_angles
 from tennislab.motion.generator.styles import Style
 
 SPLIT_LANDING_S = 0.133
 """split-step landing after the opponent's contact (facts.md)"""
+
+SWING_WARP = 3.0
+"""how much faster than its average pace a swing passes through contact (at most 3: monotone)"""
+SWING_GAIN = 3.0
+"""tangent at a passing key (contact) as a multiple of the slower neighbouring secant; 3 is the
+most a cubic segment starting from rest takes without overshooting"""
 
 
 @dataclasses.dataclass
@@ -346,9 +352,3 @@ class PointBuilder:
         zt = np.array([k[0] for k in z_keys])
         return out, (xt, np.stack([k[1] for k in xy_keys])), (zt, np.array([k[1] for k in z_keys]))
 
-
-SWING_WARP = 3.0
-"""how much faster than its average pace a swing passes through contact (at most 3: monotone)"""
-SWING_GAIN = 3.0
-"""tangent at a passing key (contact) as a multiple of the slower neighbouring secant; 3 is the
-most a cubic segment starting from rest takes without overshooting"""

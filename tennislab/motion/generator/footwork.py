@@ -73,7 +73,7 @@ def foot_tracks(plants: list[Plant], t: np.ndarray, ankle_height: float, lift_he
         blend = s**3 * (10.0 - 15.0 * s + 6.0 * s**2)
         swing_xy = xy[k_prev] + (xy[k_next] - xy[k_prev]) * blend[:, None]
         step = np.linalg.norm(xy[k_next] - xy[k_prev], axis=1)
-        height = np.minimum(lift_height, 0.04 + 0.15 * step) * np.sin(np.pi * s) ** 2 * 1.0
+        height = np.minimum(lift_height, 0.04 + 0.15 * step) * np.sin(np.pi * s) ** 2
         swing_yaw = yaws[k_prev] + (yaws[k_next] - yaws[k_prev]) * blend
         pos[foot, :, :2] = np.where(down[:, None], xy[k_prev], swing_xy)
         pos[foot, :, 2] = ankle_height + np.where(down, 0.0, height)

@@ -19,11 +19,11 @@ import torch
 from tennislab.config import write_resolved_config
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import JOINT_INDEX, MIRROR, joint_offsets
+from tennislab.kinematics.fk import forward_kinematics
 from tennislab.kinematics.rotations import matrix_to_quat, quat_to_matrix
 from tennislab.motion.clip import Contact, MotionClip
 from tennislab.motion.dataset import write_dataset
 from tennislab.motion.generator.assemble import PointBuilder
-from tennislab.kinematics.fk import forward_kinematics
 from tennislab.motion.generator.footwork import LEG_REACH, foot_tracks, leg_ik, leg_length, min_jerk, reach_limited_height, two_bone_ik
 from tennislab.motion.generator.plan import FPS, plan_point
 from tennislab.motion.generator.poses import KeyBatch, local_rotations, pelvis_quat, racket_points, solve_key_poses
@@ -31,7 +31,7 @@ from tennislab.motion.generator.styles import STYLES, Style
 
 GRIPS = {"rh1": "eastern", "rh2": "semi_western", "lh2": "semi_western"}
 """the paper's players: Federer (eastern forehand), Djokovic and Nadal (semi-western)"""
-POINTS_PER_BATCH = 256
+POINTS_PER_BATCH = 64
 
 
 @dataclasses.dataclass
@@ -118,12 +118,17 @@ def mirror_clip_arrays(root: np.ndarray, rotations: np.ndarray) -> tuple[np.ndar
 
 
 def generate_clips(style_code: str, minutes: float, seed: int = 0) -> Iterator[MotionClip]:
-    """Yield generated points of one style until `minutes` of motion have been produced."""
+    """Generated points of one style, one clip each, until `minutes` of motion have been produced
+    (checked here, before anything is generated)."""
     if style_code not in STYLES:
         raise UserError(f"unknown style {style_code!r}; choose one of {', '.join(STYLES)}")
     if not (minutes > 0 and np.isfinite(minutes)):
         raise UserError(f"--minutes must be a positive number, got {minutes}")
-    style = STYLES[style_code]
+    return _generate(STYLES[style_code], minutes, seed)
+
+
+def _generate(style: Style, minutes: float, seed: int) -> Iterator[MotionClip]:
+    style_code = style.code
     offsets = joint_offsets(style.shape)
     grip = GRIPS[style_code]
     racket = racket_points(grip, style.shape)
@@ -175,13 +180,12 @@ def _to_clip(style: Style, builder: PointBuilder, motion: dict, seed: int, index
 def run(args: GenerateArgs) -> None:
     """CLI: write the dataset, its resolved config, and a one-line summary."""
     out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise UserError(f"--out {out} exists and is not a folder")
-    if out.is_dir() and any(out.iterdir()):
-        raise UserError(f"--out {out} is not empty; choose a new folder")
-    began = time.perf_counter()
+    began, cpu_began = time.perf_counter(), time.process_time()
+    # The solver's tensors are small: one thread wastes less on a shared CPU than several.
+    torch.set_num_threads(1)
     clips = generate_clips(args.style, args.minutes, args.seed)
     dataset = write_dataset(out, clips, info={"generator": "tennislab.motion.generator", "style": args.style, "seed": args.seed, "minutes": args.minutes})
     write_resolved_config(args, out)
     print(f"wrote {len(dataset)} clips, {dataset.duration_s / 60:.1f} min of {args.style} to {out} "
-          f"({sum(dataset.shots().values())} shots: {dataset.shots()}) in {time.perf_counter() - began:.0f} s")
+          f"({sum(dataset.shots().values())} shots: {dataset.shots()}) in {time.perf_counter() - began:.0f} s "
+          f"({time.process_time() - cpu_began:.0f} s of CPU)")

@@ -77,7 +77,6 @@ def _pose(pelvis, twist, lean, dom, free, side=0.0, head=(0.0, 0.0, 0.0), free_h
 # Arms as (shoulder, elbow, wrist) triples of hinge angles (degrees, right-arm convention).
 _READY_DOM = ((-20.0, 55.0, 35.0), (0.0, 0.0, 85.0), (0.0, -20.0, 0.0))
 _READY_FREE = ((20.0, 60.0, 40.0), (0.0, 0.0, 95.0), (0.0, 0.0, 0.0))
-_HANG = ((0.0, 75.0, 10.0), (0.0, 0.0, 25.0), (0.0, 0.0, 0.0))
 
 TEMPLATES: dict[str, KeyTemplate] = {
     "ready": _pose((0, 12, 0), 0, -10, _READY_DOM, _READY_FREE, head=(8, 0, 0), free_hand="throat"),
@@ -104,12 +103,6 @@ TEMPLATES: dict[str, KeyTemplate] = {
     "serve_contact": _pose((-25, 15, 0), 15, -10, ((0, -95, 20), (0, 0, 5), (0, 20, 0)), ((0, 60, 50), (0, 0, 90), (0, 0, 0)), side=10, head=(-10, 0, 0)),
     "serve_follow": _pose((25, 18, 0), 35, -15, ((-40, 50, 100), (0, 0, 40), (0, 20, 0)), ((0, 70, 20), (0, 0, 60), (0, 0, 0)), head=(5, 0, -20)),
 }
-def contact_key(stroke: str, backhand: str) -> str:
-    if stroke == "backhand":
-        return f"backhand{1 if backhand == 'one' else 2}_contact"
-    return f"{stroke}_contact"
-
-
 def _mirror_free_arm(values: np.ndarray) -> np.ndarray:
     """Right-arm-convention angles (..., 3) -> left-arm angles: (a, b, c) -> (a, -b, -c)."""
     return values * np.array([1.0, -1.0, -1.0])
