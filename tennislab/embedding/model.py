@@ -4,7 +4,8 @@ Encoder q(z | x_t, x_{t-1}): an ELU MLP. Decoder p(x_t, phase_t | z, x_{t-1}): a
 experts whose gating network (a 64-64 ELU MLP of z and x_{t-1}) blends the experts' layers
 (MANN-style); z is fed to every decoder layer, so the decoder cannot learn to ignore it by
 burying it under the pose. All poses are normalised features (features.py); the decoder's output
-is the normalised next pose followed by (sin, cos) of its phase (or, with ModelConfig.residual, the change from the previous pose).
+is the normalised next pose (with ModelConfig.residual the experts predict its change from the
+previous one) followed by (sin, cos) of its phase.
 """
 
 from __future__ import annotations

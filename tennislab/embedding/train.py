@@ -20,7 +20,6 @@ import time
 from pathlib import Path
 from typing import Optional
 
-import numpy as np
 import torch
 import tyro
 from tqdm import tqdm
@@ -312,7 +311,9 @@ def _load_resume(cfg: TrainConfig) -> dict:
         raise UserError(f"--resume: no {path} to resume from")
     state = torch.load(path, map_location="cpu", weights_only=True)
     saved = state["config"]
-    for key in ("model", "window", "batch_size", "dataset", "style", "seed", "labelled_fraction", "held_out_fraction"):
+    if ModelConfig(**saved["model"]) != cfg.model:
+        raise UserError(f"--resume: model differs from the run being resumed ({saved['model']} there, {to_dict(cfg)['model']} now)")
+    for key in ("window", "batch_size", "dataset", "style", "seed", "labelled_fraction", "held_out_fraction"):
         if saved[key] != to_dict(cfg)[key]:
             raise UserError(f"--resume: {key} differs from the run being resumed ({saved[key]!r} there, {to_dict(cfg)[key]!r} now)")
     if int(state["step"]) > cfg.steps:
