@@ -11,7 +11,9 @@ player was not found.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+from typing import Callable, Iterator
 
 import numpy as np
 import torch
@@ -63,6 +65,32 @@ class IKConfig:
     """penalty on knee rotation about anything but its flexion (x) axis"""
     min_visibility: float = 0.3
     """landmarks below this visibility do not count"""
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run a block with n torch intra-op threads (restored after).
+
+    The fits below are chains of small per-joint ops over a few hundred frames: handing them to a
+    second thread costs more than it saves (one thread was ~6x cheaper in CPU and wall time on the
+    shared 2-core machine, FK + backward for 125 and 1,800 frames).
+    """
+    old = torch.get_num_threads()
+    torch.set_num_threads(n)
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+def minimise(params: list[torch.Tensor], loss_fn: Callable[[], torch.Tensor], iterations: int, learning_rate: float) -> None:
+    """Adam on `params` for a fixed number of steps, single-threaded (see torch_threads)."""
+    opt = torch.optim.Adam(params, lr=learning_rate)
+    with torch_threads(1):
+        for _ in range(iterations):
+            opt.zero_grad()
+            loss_fn().backward()
+            opt.step()
 
 
 def landmarks_to_joints(values: np.ndarray) -> np.ndarray:
@@ -172,20 +200,20 @@ def fit_pose(world_landmarks: np.ndarray, keypoints2d: np.ndarray, cameras: np.n
     def rotations() -> torch.Tensor:
         return joint_angles_to_rotations(matrix_to_quat(sixd_to_matrix(root6)), angles)
 
-    opt = torch.optim.Adam([root6, angles], lr=cfg.learning_rate)
     norm = seg_weight.sum().clamp_min(1.0)
-    for _ in range(cfg.iterations):
-        opt.zero_grad()
+
+    def loss_fn() -> torch.Tensor:
         pos, _ = forward_kinematics(zero_root, rotations(), offsets)
         dirs = _segment_directions(pos)
-        data = (seg_weight * ((dirs - target_dirs) ** 2).sum(-1)).sum() / norm
-        loss = data + (rest_w * angles**2).mean(dim=0).sum() / (NUM_JOINTS - 1)
+        loss = (seg_weight * ((dirs - target_dirs) ** 2).sum(-1)).sum() / norm
+        loss = loss + (rest_w * angles**2).mean(dim=0).sum() / (NUM_JOINTS - 1)
         if T >= 3:
             params = torch.cat([angles.reshape(T, -1), root6], dim=1)
             loss = loss + cfg.smooth_weight * ((params[2:] - 2 * params[1:-1] + params[:-2]) ** 2).sum(1).mean()
             loss = loss + cfg.velocity_weight * ((params[1:] - params[:-1]) ** 2).sum(1).mean()
-        loss.backward()
-        opt.step()
+        return loss
+
+    minimise([root6, angles], loss_fn, cfg.iterations, cfg.learning_rate)
 
     with torch.no_grad():
         rot = rotations()

@@ -17,7 +17,7 @@ import torch
 
 from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, BodyShape, ankle_height, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics, joint_angles_to_rotations, rotations_to_joint_angles
-from tennislab.video.ik import MAPPED_JOINTS, landmarks_to_joints
+from tennislab.video.ik import MAPPED_JOINTS, landmarks_to_joints, minimise
 from tennislab.video.player_track import ankle_ground_point
 
 _ANKLES = (JOINT_INDEX["L_Ankle"], JOINT_INDEX["R_Ankle"])
@@ -112,10 +112,7 @@ def optimise_root(rotations: np.ndarray, keypoints2d: np.ndarray, cameras: np.nd
         pos, _ = forward_kinematics(root, joint_angles_to_rotations(root_q0, angles), offsets)
         return pos
 
-    params = [root] + ([angles] if cfg.refine_pose else [])
-    opt = torch.optim.Adam(params, lr=cfg.learning_rate)
-    for _ in range(cfg.iterations):
-        opt.zero_grad()
+    def loss_fn() -> torch.Tensor:
         pos = joints()
         err2 = ((_project_torch(P, pos[:, mapped]) - target) ** 2).sum(-1) / cfg.pixel_scale**2
         loss = (weight * torch.log1p(err2)).sum() / norm
@@ -126,8 +123,9 @@ def optimise_root(rotations: np.ndarray, keypoints2d: np.ndarray, cameras: np.nd
             loss = loss + cfg.accel_weight * (accel**2).sum(-1).mean()
         if cfg.refine_pose:
             loss = loss + cfg.pose_weight * ((angles - angles_ik) ** 2).sum((1, 2)).mean()
-        loss.backward()
-        opt.step()
+        return loss
+
+    minimise([root] + ([angles] if cfg.refine_pose else []), loss_fn, cfg.iterations, cfg.learning_rate)
 
     with torch.no_grad():
         pos = joints()
