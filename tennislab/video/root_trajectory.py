@@ -15,7 +15,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, BodyShape, ankle_height, joint_offsets
+from tennislab.humanoid.skeleton import JOINT_INDEX, BodyShape, ankle_height, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics, joint_angles_to_rotations, rotations_to_joint_angles
 from tennislab.video.ik import MAPPED_JOINTS, landmarks_to_joints, minimise
 from tennislab.video.player_track import ankle_ground_point
