@@ -23,7 +23,9 @@ from tennislab.motion.phase import TWO_PI
 
 UPRIGHT_MIN_COS = 0.5
 """a pose is upright when the pelvis-to-neck direction is within 60 degrees of vertical"""
-PELVIS_HEIGHT_RANGE_M = (0.4, 1.4)
+PELVIS_HEIGHT_RANGE_M = (0.1, 1.4)
+"""and its pelvis is above the court and below a jump's height (the generated library's deepest
+lunges put the pelvis 0.13 m above the ground)"""
 DATA_BOX_MARGIN_M = 1.0
 """a root further than this outside the training data's root bounding box has drifted"""
 
@@ -37,7 +39,9 @@ class RolloutQuality:
     on_court_fraction: float
     """frames whose root is on the player's half of the court or its surround"""
     upright_fraction: float
-    """frames upright with the pelvis at a standing-to-crouching height"""
+    """frames upright (upright_mask)"""
+    data_upright_fraction: float
+    """the same fraction over the training data, as measured when training"""
     inside_data_fraction: float
     """frames whose root lies within DATA_BOX_MARGIN_M of the training data's root box"""
     last_second_distance_m: float
@@ -46,6 +50,15 @@ class RolloutQuality:
     """10^3 m/s^3, the generated motion's (lower is smoother)"""
     data_jitter: float
     """10^3 m/s^3, the training data's, as measured when training"""
+
+
+def upright_mask(positions: torch.Tensor) -> torch.Tensor:
+    """(...,) whether each pose of joint positions (..., 24, 3) is upright (see UPRIGHT_MIN_COS)."""
+    pelvis = positions[..., JOINT_INDEX["Pelvis"], :]
+    spine = positions[..., JOINT_INDEX["Neck"], :] - pelvis
+    up_cos = spine[..., 2] / spine.norm(dim=-1).clamp_min(1e-9)
+    lo, hi = PELVIS_HEIGHT_RANGE_M
+    return (up_cos >= UPRIGHT_MIN_COS) & (pelvis[..., 2] >= lo) & (pelvis[..., 2] <= hi)
 
 
 def rollout_quality(
@@ -58,16 +71,14 @@ def rollout_quality(
     latents = random_latents(frames, rollouts, embedding.latent_dim, generator, correlation)
     root, rotations, _ = rollout_batch(embedding, latents, start)
     finite = bool(torch.isfinite(root).all() and torch.isfinite(rotations).all())
+    data_upright = float(embedding.info.get("data_upright_fraction", float("nan")))
     if not finite:
         nan = float("nan")
-        return RolloutQuality(rollouts, seconds, correlation, False, 0.0, 0.0, 0.0, nan, nan, float(embedding.info["data_jitter"]))
+        return RolloutQuality(rollouts, seconds, correlation, False, 0.0, 0.0, data_upright, 0.0, nan, nan, float(embedding.info["data_jitter"]))
     positions, _ = forward_kinematics(root.double(), rotations.double(), joint_offsets(embedding.shape))
     xy = root[..., :2].double()
     on_court = (xy[..., 0].abs() <= DOUBLES_HALF_WIDTH + RUNOFF_SIDE) & (xy[..., 1] < 0) & (xy[..., 1] >= -(BASELINE_Y + RUNOFF_BEHIND))
-    spine = positions[..., JOINT_INDEX["Neck"], :] - positions[..., JOINT_INDEX["Pelvis"], :]
-    up_cos = spine[..., 2] / spine.norm(dim=-1).clamp_min(1e-9)
-    height = root[..., 2].double()
-    upright = (up_cos >= UPRIGHT_MIN_COS) & (height >= PELVIS_HEIGHT_RANGE_M[0]) & (height <= PELVIS_HEIGHT_RANGE_M[1])
+    upright = upright_mask(positions)
     box_lo = torch.as_tensor(embedding.info["root_min"][:2], dtype=torch.float64) - DATA_BOX_MARGIN_M
     box_hi = torch.as_tensor(embedding.info["root_max"][:2], dtype=torch.float64) + DATA_BOX_MARGIN_M
     inside = ((xy >= box_lo) & (xy <= box_hi)).all(-1)
@@ -80,6 +91,7 @@ def rollout_quality(
         finite=True,
         on_court_fraction=float(on_court.double().mean()),
         upright_fraction=float(upright.double().mean()),
+        data_upright_fraction=data_upright,
         inside_data_fraction=float(inside.double().mean()),
         last_second_distance_m=float((last - data_mean).norm(dim=-1).max()),
         jitter=float(jitter(positions, embedding.fps).mean()),

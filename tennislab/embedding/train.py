@@ -29,7 +29,7 @@ from tennislab.config import RESOLVED_CONFIG_NAME, to_dict, write_resolved_confi
 from tennislab.embedding.data import MotionData, Windows, load_motion_data
 from tennislab.embedding.features import POSE_DIM, Normalizer, feature_positions
 from tennislab.embedding.model import ModelConfig, MotionVAE, kl_divergence
-from tennislab.embedding.quality import angle_error, phase_error, rollout_quality
+from tennislab.embedding.quality import angle_error, phase_error, rollout_quality, upright_mask
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.io import atomic_path, write_json
@@ -150,6 +150,7 @@ def data_summary(data: MotionData) -> dict:
         "root_max": roots.max(0).values.tolist(),
         "root_mean": roots.mean(0).tolist(),
         "data_jitter": float(all_terms.mean()) / 1000.0,
+        "data_upright_fraction": float(torch.cat([upright_mask(feature_positions(c.features[c.valid].double())) for c in data.train]).double().mean()),
         "train_clips": len(data.train),
         "held_out_clips": len(data.held_out),
         "train_frames": int(sum(len(c.features) for c in data.train)),
@@ -292,8 +293,8 @@ def manifest(checkpoint: Path, argv: list[str]) -> dict:
             "dataset": info["dataset"],
             "dataset_info": None if dataset is None else dataset.info,
             "minutes": None if dataset is None else round(dataset.select(style=embedding.style).duration_s / 60.0, 2),
-            **{k: info[k] for k in ("train_clips", "held_out_clips", "train_frames", "held_out_frames",
-                                    "labelled_train_frames", "known_train_frames", "data_jitter")},
+            **{k: info.get(k) for k in ("train_clips", "held_out_clips", "train_frames", "held_out_frames",
+                                        "labelled_train_frames", "known_train_frames", "data_jitter", "data_upright_fraction")},
         },
         "samples": {"steps": steps, "batch_size": config["batch_size"], "window": config["window"],
                     "predicted_frames": steps * config["batch_size"] * config["window"]},
