@@ -203,7 +203,7 @@ class PointBuilder:
         rng, s = self.rng, self.scale
         w = rng.uniform(0.36, 0.48) * s
         if stroke == "forehand" and rng.random() < 0.8:  # open stance (~80% of pro forehands)
-            left, right = (centre + [-w, -0.02 * s], 0.3), (centre + [w, -0.12 * s], -0.45)
+            left, right = (centre + [-w, -0.02 * s], 0.35), (centre + [w, -0.12 * s], -0.25)
         elif stroke == "forehand":  # neutral: the free-side foot steps toward the net
             left, right = (centre + [-0.12 * s, 0.3 * s], -0.5), (centre + [0.22 * s, -0.28 * s], -1.3)
         elif stroke == "backhand" and self.style.backhand == "two" and rng.random() < 0.35:  # open 2H

@@ -81,9 +81,9 @@ _READY_FREE = ((20.0, 60.0, 40.0), (0.0, 0.0, 95.0), (0.0, 0.0, 0.0))
 TEMPLATES: dict[str, KeyTemplate] = {
     "ready": _pose((0, 12, 0), 0, -10, _READY_DOM, _READY_FREE, head=(8, 0, 0), free_hand="throat"),
     # Forehand: unit turn to the right, racket back, free arm pointing at the ball.
-    "forehand_back": _pose((-55, 10, 0), -45, -8, ((-40, 25, -35), (0, 0, 45), (0, -55, 0)), ((0, 15, 75), (0, 0, 20), (0, 0, 0)), head=(5, 0, 40)),
+    "forehand_back": _pose((-40, 10, 0), -60, -8, ((-40, 25, -35), (0, 0, 45), (0, -55, 0)), ((0, 15, 75), (0, 0, 20), (0, 0, 0)), head=(5, 0, 40)),
     "forehand_contact": _pose((5, 12, 0), 10, -10, ((-30, 45, 45), (0, 0, 25), (0, -45, 0)), ((0, 45, 45), (0, 0, 90), (0, 0, 0)), head=(10, 0, -10)),
-    "forehand_follow": _pose((50, 8, 0), 50, -8, ((10, -25, 120), (0, 0, 110), (0, 0, 0)), ((0, 75, 0), (0, 0, 60), (0, 0, 0)), head=(5, 0, -40)),
+    "forehand_follow": _pose((35, 8, 0), 65, -8, ((10, -25, 120), (0, 0, 110), (0, 0, 0)), ((0, 75, 0), (0, 0, 60), (0, 0, 0)), head=(5, 0, -40)),
     # One-handed backhand: big shoulder turn (~120 deg), free hand on the throat until the swing.
     "backhand1_back": _pose((65, 10, 0), 55, -10, ((0, 45, 110), (0, 0, 40), (0, 10, 0)), ((20, 60, 60), (0, 0, 95), (0, 0, 0)), head=(5, 0, -60), free_hand="throat"),
     "backhand1_contact": _pose((40, 12, 0), 0, -10, ((0, 30, 60), (0, 0, 5), (0, 15, 0)), ((0, 40, -50), (0, 0, 10), (0, 0, 0)), head=(10, 0, -35)),
