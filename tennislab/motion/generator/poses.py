@@ -91,7 +91,7 @@ TEMPLATES: dict[str, KeyTemplate] = {
     # Two-handed backhand: smaller turn (~85 deg), both hands on the handle throughout.
     "backhand2_back": _pose((55, 10, 0), 30, -10, ((0, 50, 100), (0, 0, 50), (0, 10, 0)), ((0, 55, 20), (0, 0, 60), (0, 0, 0)), head=(5, 0, -45), free_hand="handle"),
     "backhand2_contact": _pose((20, 12, 0), -5, -10, ((0, 40, 55), (0, 0, 20), (0, 10, 0)), ((0, 45, 30), (0, 0, 40), (0, 0, 0)), head=(10, 0, -25), free_hand="handle"),
-    "backhand2_follow": _pose((-15, 8, 0), -35, -5, ((0, -30, 15), (0, 0, 90), (0, 0, 0)), ((0, -10, 80), (0, 0, 100), (0, 0, 0)), head=(0, 0, -10), free_hand="handle"),
+    "backhand2_follow": _pose((-35, 8, 0), -55, -5, ((0, -30, -10), (0, 0, 90), (0, 0, 0)), ((0, -10, 80), (0, 0, 100), (0, 0, 0)), head=(0, 0, -10), free_hand="handle"),
     # Slice: racket high behind the non-dominant shoulder, open face, forward and down through contact.
     "slice_back": _pose((65, 10, 0), 45, -8, ((20, 10, 115), (0, 0, 80), (0, 0, 0)), ((20, 60, 60), (0, 0, 95), (0, 0, 0)), head=(5, 0, -55), free_hand="throat"),
     "slice_contact": _pose((40, 14, 0), 5, -12, ((30, 35, 70), (0, 0, 25), (0, 0, 0)), ((0, 40, -50), (0, 0, 10), (0, 0, 0)), head=(10, 0, -35)),
