@@ -187,7 +187,10 @@ def render(args: RenderArgs) -> None:
     clip = clip.slice(start, min(stop, clip.num_frames))
     config = RenderConfig(width=args.width, height=args.height, fps=clip.fps, shadows=args.shadows)
     config.validate(video=True)
-    model, layouts = build_world([HumanoidConfig(shape=clip.shape, handedness=clip.handedness, backhand=clip.backhand)])
+    player = HumanoidConfig(shape=clip.shape, handedness=clip.handedness, backhand=clip.backhand)
+    if "grip" in clip.meta:  # generated clips record the grip their swings were solved for
+        player = dataclasses.replace(player, grip=clip.meta["grip"])
+    model, layouts = build_world([player])
     states = FrameStates(qpos=clip_qpos(clip, model, layouts[0]), mocap_pos=_ball_positions(clip, before=4, after=2))
     if args.camera == "follow":
         # Follow the pelvis over the ground, smoothed over half a second so the view does not shake.
