@@ -1,7 +1,7 @@
 """`tennislab demo`: a short look at what exists end to end, until the rally controllers ship.
 
-Launches incoming balls from the paper's distribution toward a player standing behind the near
-baseline, flies them with eq. 10 (drag, Magnus) and the bounce model, renders the broadcast view to
+Launches incoming balls from the paper's distribution toward a player waiting in the ready stance
+behind the near baseline, flies them with eq. 10 (drag, Magnus) and the bounce model, renders the broadcast view to
 an MP4 with a ball trail, and prints where each ball landed.
 """
 
@@ -19,7 +19,9 @@ from tennislab.humanoid.builder import HumanoidConfig
 from tennislab.io import write_json
 from tennislab.physics.launcher import LaunchConfig, sample_launches
 from tennislab.physics.world import BOUNCE, NET
-from tennislab.sim.world import BALL_MARKER, WorldOptions, ball_flight, build_world, standing_qpos
+from tennislab.motion.commands import clip_qpos
+from tennislab.motion.generator.library import generate_clips
+from tennislab.sim.world import BALL_MARKER, WorldOptions, ball_flight, build_world
 from tennislab.viz.cameras import camera_preset
 from tennislab.viz.render import FrameStates, RenderConfig, render_video
 
@@ -76,8 +78,11 @@ def run(cfg: DemoConfig) -> None:
     """Render incoming balls over the court from the broadcast camera and print where they landed."""
     camera = camera_preset(cfg.camera)
     ball_path, landings = simulate_balls(cfg)
-    model, _ = build_world([HumanoidConfig()], physics_hz=cfg.physics_hz, options=WorldOptions(surface=cfg.surface))
-    qpos = np.repeat(standing_qpos(model)[None], len(ball_path), axis=0)
+    # The player waits in the ready stance that opens a generated point (tennislab.motion.generator).
+    ready = next(generate_clips("rh1", minutes=0.05, seed=cfg.seed)).slice(0, 1)
+    player = dataclasses.replace(HumanoidConfig(shape=ready.shape), grip=ready.meta["grip"])
+    model, layouts = build_world([player], physics_hz=cfg.physics_hz, options=WorldOptions(surface=cfg.surface))
+    qpos = np.repeat(clip_qpos(ready, model, layouts[0]), len(ball_path), axis=0)
     mocap_bodies = np.nonzero(model.body_mocapid >= 0)[0]
     mocap = np.zeros((len(ball_path), model.nmocap, 3))
     mocap[:, model.body_mocapid[mocap_bodies]] = model.body_pos[mocap_bodies]
