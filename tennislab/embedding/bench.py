@@ -33,8 +33,8 @@ class BenchArgs:
     steps: int = 10
     """frames decoded per timed call"""
     rounds: int = 5
-    threads: int = 2
-    """torch CPU threads"""
+    threads: int = 1
+    """torch CPU threads (on a loaded 2-core machine 2 threads ran 2-40x slower than 1: they wait on each other)"""
     json: bool = False
 
 
