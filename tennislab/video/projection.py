@@ -6,10 +6,15 @@ import numpy as np
 
 
 def project(P: np.ndarray, X: np.ndarray) -> np.ndarray:
-    """Pixels (..., N, 2) of court points X (..., N, 3) through cameras P (..., 3, 4)."""
+    """Pixels (..., N, 2) of court points X (..., N, 3) through cameras P (..., 3, 4); NaN for
+    points behind the camera, which have no pixel."""
+    X = np.asarray(X, dtype=float)
+    if X.ndim == 1:
+        return project(P, X[None])[..., 0, :]
     Xh = np.concatenate([X, np.ones(X.shape[:-1] + (1,))], axis=-1)
     x = np.einsum("...ij,...nj->...ni", P, Xh)
-    return x[..., :2] / x[..., 2:3]
+    depth = x[..., 2:3]
+    return x[..., :2] / np.where(depth > 1e-9, depth, np.nan)
 
 
 def ground_point(P: np.ndarray, uv: np.ndarray, height: float | np.ndarray = 0.0) -> np.ndarray:

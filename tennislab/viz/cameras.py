@@ -181,11 +181,3 @@ def projection_matrix(camera: Camera, width: int, height: int) -> np.ndarray:
     rotation = camera.rotation()
     translation = -rotation @ np.asarray(camera.position, dtype=float)
     return intrinsics(camera, width, height) @ np.hstack([rotation, translation[:, None]])
-
-
-def project(projection: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Pixels (..., 2) of court points (..., 3) under a 3x4 `projection`; NaN behind the camera."""
-    points = np.asarray(points, dtype=float)
-    homog = points @ projection[:, :3].T + projection[:, 3]
-    depth = homog[..., 2:3]
-    return homog[..., :2] / np.where(depth > 1e-9, depth, np.nan)

@@ -6,6 +6,7 @@ import pytest
 
 from tennislab.court.geometry import BASELINE_Y, DOUBLES_HALF_WIDTH
 from tennislab.errors import UserError
+from tennislab.video.projection import project
 from tennislab.viz.cameras import (
     CAMERA_PRESETS,
     Camera,
@@ -15,7 +16,6 @@ from tennislab.viz.cameras import (
     intrinsics,
     orbit_camera,
     orbit_path,
-    project,
     projection_matrix,
     track,
 )

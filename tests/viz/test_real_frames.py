@@ -6,7 +6,8 @@ import pytest
 
 from tennislab.court.geometry import court_lines
 from tennislab.court.scene import SURFACES
-from tennislab.viz.cameras import broadcast_camera, project, projection_matrix
+from tennislab.video.projection import project
+from tennislab.viz.cameras import broadcast_camera, projection_matrix
 
 CLIPS = {"hard": "vienna_indoor_hard_720p.mp4", "indoor": "paris_indoor_hard.mp4", "clay": "rome_clay.mp4"}
 FITTED = {"vienna": ("vienna_indoor_hard_720p.mp4", 170), "paris": ("paris_indoor_hard.mp4", 190), "rome": ("rome_clay.mp4", 105)}

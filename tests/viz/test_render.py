@@ -10,7 +10,8 @@ from tennislab.court.geometry import court_keypoints
 from tennislab.court.scene import SURFACES, add_court, court_model
 from tennislab.errors import UserError
 from tennislab.viz import render as render_module
-from tennislab.viz.cameras import broadcast_camera, orbit_camera, orbit_path, project, projection_matrix
+from tennislab.video.projection import project
+from tennislab.viz.cameras import broadcast_camera, orbit_camera, orbit_path, projection_matrix
 from tennislab.viz.render import FrameStates, RenderConfig, render_frames, render_png, render_video
 
 SMALL = RenderConfig(width=160, height=90, progress=False)
