@@ -15,6 +15,7 @@ from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
 from tennislab.motion.clip import MotionClip, load_clip
 from tennislab.motion.dataset import MANIFEST_NAME, load_dataset, write_dataset
+from tennislab.motion.filters import moving_average
 from tennislab.motion.retarget import DEFAULT_START_XY
 
 
@@ -194,10 +195,7 @@ def render(args: RenderArgs) -> None:
     states = FrameStates(qpos=clip_qpos(clip, model, layouts[0]), mocap_pos=_ball_positions(clip, before=4, after=2))
     if args.camera == "follow":
         # Follow the pelvis over the ground, smoothed over half a second so the view does not shake.
-        width = max(1, int(round(0.5 * clip.fps)))
-        kernel = np.ones(width) / width
-        padded = np.pad(clip.root_pos[:, :2], ((width // 2, width - 1 - width // 2), (0, 0)), mode="edge")
-        xy = np.stack([np.convolve(padded[:, k], kernel, mode="valid") for k in range(2)], axis=1)
+        xy = moving_average(clip.root_pos[:, :2], int(round(0.5 * clip.fps)))
         target = np.concatenate([xy, np.full((len(xy), 1), 1.0)], axis=1)
         cameras = track(near_player_camera(tuple(xy[0])), target)
     else:

@@ -26,6 +26,7 @@ from scipy.signal import find_peaks
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import JOINT_INDEX
 from tennislab.motion.clip import STROKES, Contact
+from tennislab.motion.filters import moving_average
 
 _TRUE = {"1", "true", "yes", "y", "own", "t"}
 _FALSE = {"0", "false", "no", "n", "opponent", "f"}
@@ -134,14 +135,6 @@ def load_annotations(path: str | Path) -> dict[str, ClipLabels]:
     return out
 
 
-def _smooth(x: np.ndarray, width: int) -> np.ndarray:
-    if width <= 1:
-        return x
-    kernel = np.ones(width) / width
-    padded = np.pad(x, (width // 2, width - 1 - width // 2), mode="edge")
-    return np.convolve(padded, kernel, mode="valid")
-
-
 def wrist_speeds(joint_positions: np.ndarray, fps: float) -> np.ndarray:
     """(T, 2) speeds in m/s of the left and right wrists from world joint positions (T, 24, 3)."""
     wrists = joint_positions[:, [JOINT_INDEX["L_Wrist"], JOINT_INDEX["R_Wrist"]]]
@@ -179,7 +172,7 @@ def propose_contacts(joint_positions: np.ndarray, root_rotations: np.ndarray, va
     joint_positions (T, 24, 3) world positions; root_rotations (T, 3, 3) pelvis orientations.
     """
     arm = 1 if handedness == "right" else 0
-    speed = _smooth(wrist_speeds(joint_positions, fps)[:, arm], cfg.smooth_frames)
+    speed = moving_average(wrist_speeds(joint_positions, fps)[:, arm], cfg.smooth_frames)
     speed = np.where(valid, speed, 0.0)
     peaks, _ = find_peaks(speed, height=cfg.min_peak_speed_mps, distance=max(1, int(round(cfg.min_separation_s * fps))))
     return [Contact(frame=int(p), own=True, stroke=_stroke_at(joint_positions, root_rotations, int(p), handedness)) for p in peaks]
