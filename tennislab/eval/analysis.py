@@ -132,17 +132,19 @@ def _json_ready(value: Any) -> Any:
     return value
 
 
-def _heatmap(ax, x_edges, y_edges, values, count, label: str, min_count: int) -> None:
+def _heatmap(ax, x_edges, y_edges, values, count, label: str, min_count: int, counted: str = "shots") -> None:
     """values (nx, ny) over the edges; blank bins stay the background, counts written in each cell."""
     import matplotlib as mpl
 
     ax.set_facecolor("0.75")  # blank bins show as grey, court lines (white) stay visible
     mesh = ax.pcolormesh(x_edges, y_edges, np.ma.masked_invalid(values.T), cmap=mpl.colormaps["viridis"], shading="flat")
-    ax.figure.colorbar(mesh, ax=ax, label=f"{label} (blank: < {min_count} shots)")
+    ax.figure.colorbar(mesh, ax=ax, label=f"{label} (blank: < {min_count} {counted})")
     xc, yc = (x_edges[1:] + x_edges[:-1]) / 2, (y_edges[1:] + y_edges[:-1]) / 2
     if count.size <= 400:
+        shade = mesh.norm(values)  # dark cells get white counts, light and blank ones black
         for i, j in zip(*np.nonzero(count)):
-            ax.text(xc[i], yc[j], str(count[i, j]), ha="center", va="center", fontsize=5, color="0.5")
+            ax.text(xc[i], yc[j], str(count[i, j]), ha="center", va="center", fontsize=5,
+                    color="white" if shade[i, j] < 0.5 else "black")
 
 
 def _court_half(ax) -> None:
@@ -182,11 +184,12 @@ def write_analyses(shots: ShotTable, out_dir: str | Path, cfg: AnalysisConfig = 
                              ("bounce_error_m", "mean bounce error (m)", "bounce_position_error.png")):
         fig = Figure(figsize=(5, 5.5))
         ax = fig.add_subplot()
+        counted = "shots" if key == "hit_rate" else "in-bounces"
         count = bp["count"] if key == "hit_rate" else bp["in_count"]
-        _heatmap(ax, bp["x_edges"], bp["y_edges"], bp[key], count, label, cfg.min_count)
+        _heatmap(ax, bp["x_edges"], bp["y_edges"], bp[key], count, label, cfg.min_count, counted)
         _court_half(ax)
         ax.set(xlabel="x (m), the hitter's half seen from behind it", ylabel="y (m), net at 0",
-               title=f"{label.capitalize()} by the incoming ball's bounce")
+               title=f"{label.capitalize()}\nby where the incoming ball bounced")
         paths.append(_save(fig, out_dir / name))
 
     rd = result["reaction_distance"]
