@@ -22,7 +22,7 @@ import tyro
 from tennislab.errors import UserError
 from tennislab.humanoid.builder import HumanoidConfig
 from tennislab.humanoid.skeleton import BodyShape
-from tennislab.imitation.env import ImitationEnv, ImitationEnvConfig, RewardConfig
+from tennislab.imitation.env import ImitationEnv, RewardConfig, trained_env_config
 from tennislab.imitation.reference import ReferenceBank, build_bank
 from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
@@ -47,6 +47,8 @@ class CorrectArgs:
     nthread: Optional[int] = None
     residual_scale: Optional[float] = None
     """None: the scale the policy was trained with"""
+    fall_distance_m: Optional[float] = None
+    """a fall: mean joint error above this; None: the policy's training termination distance"""
     torch_threads: int = 1
 
 
@@ -135,9 +137,11 @@ def run(args: CorrectArgs) -> dict:
         raise UserError(f"{args.dataset} holds no clips")
     actor, state = load_actor(args.policy)
     meta = state.get("meta", {})
-    env_cfg = ImitationEnvConfig(**{k: v for k, v in meta.get("env", {}).items() if k in ("physics_hz", "termination_distance_m", "action_clip", "residual", "residual_scale")})
+    env_cfg = trained_env_config(meta)
     if args.residual_scale is not None:
         env_cfg = dataclasses.replace(env_cfg, residual_scale=args.residual_scale)
+    if args.fall_distance_m is not None:
+        env_cfg = dataclasses.replace(env_cfg, termination_distance_m=args.fall_distance_m)
     trained_shape = BodyShape(**meta["humanoid"]["shape"]) if "humanoid" in meta else clips[0].shape
     bank = build_bank(clips, trained_shape, clips[0].fps)
     env_cfg = dataclasses.replace(
@@ -166,6 +170,7 @@ def run(args: CorrectArgs) -> dict:
         "frames": int(len(tracked_frames)),
         "mpjpe_m": float(tracked_frames.mean()),
         "falls": int(tracked.falls.sum()),
+        "fall_distance_m": env_cfg.termination_distance_m,
         "fall_rate": float(np.mean([row["falls"] > 0 for row in per_clip])),
         "falls_per_minute": float(tracked.falls.sum() / (len(tracked_frames) / bank.fps / 60.0)),
         "before": _quality(before, bank.fps, trained_shape),

@@ -112,6 +112,7 @@ def run(args: TrainArgs) -> dict:
         "data": [str(p) for p in args.data],
         "clips": len(clips),
         "frames": bank.num_frames,
+        "fps": bank.fps,
         "env": to_dict(env_cfg),
         "humanoid": {"shape": dataclasses.asdict(humanoid.shape), "handedness": humanoid.handedness, "backhand": humanoid.backhand},
     }

@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from tennislab.errors import UserError
-from tennislab.imitation.env import ImitationEnv, ImitationEnvConfig, RewardConfig, heading_inverse
+from tennislab.imitation.env import ImitationEnv, ImitationEnvConfig, RewardConfig
+from tennislab.imitation.tracking import GRAVITY, heading_inverse
 from tennislab.imitation.reference import build_bank
 from tennislab.imitation.train import residual_scale_at
 
@@ -122,15 +123,15 @@ def test_episode_ends_at_the_segment_end_as_a_time_out(make_clip):
 
 
 def test_residual_actions_turn_into_actuator_frames_and_anneal(sway_clips):
-    env = make_env(sway_clips)
-    turn = torch.tensor([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)])  # facing -x: its right is +y
-    env.root_quat = turn.expand(6, 4).clone()
+    env = make_env(sway_clips, residual_force_unit_mg=1.0, residual_torque_unit_mgm=0.5)
+    turn = torch.tensor([math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4)]).expand(6, 4)  # facing -x: its right is +y
     residual = torch.tensor([[1.0, 0.0, 0.0, 0.0, 0.0, 1.0]]).expand(6, 6)
-    controls = env._residual_controls(residual)
-    assert torch.allclose(controls[0], torch.tensor([0.0, 1.0, 0.0, 0.0, 0.0, 1.0]), atol=1e-6)
-    assert torch.allclose(heading_inverse(turn[None]), torch.tensor([[math.cos(-math.pi / 4), 0, 0, math.sin(-math.pi / 4)]]), atol=1e-6)
-    env.residual_scale = 0.0
-    assert (env._residual_controls(residual) == 0).all()
+    controls = env.control.residual_controls(turn, residual, 1.0)
+    # a unit action is one body weight of force and half a body weight-metre of torque, over the gear
+    weight = env.bank.shape.mass_kg * GRAVITY / 31.85
+    assert torch.allclose(controls[0], torch.tensor([0.0, weight, 0.0, 0.0, 0.0, 0.5 * weight]), atol=1e-4)
+    assert torch.allclose(heading_inverse(turn[:1]), torch.tensor([[math.cos(-math.pi / 4), 0, 0, math.sin(-math.pi / 4)]]), atol=1e-6)
+    assert (env.control.residual_controls(turn, residual, 0.0) == 0).all()
     env.close()
     assert residual_scale_at(5, 1.0, None) == 1.0
     assert [residual_scale_at(i, 1.0, (10, 20)) for i in (0, 10, 15, 20, 30)] == [1.0, 1.0, 0.5, 0.0, 0.0]
@@ -145,6 +146,14 @@ def test_without_residuals_the_action_has_69_entries(sway_clips):
 
 def test_pd_targets_are_clamped_to_half_a_turn_of_the_current_angle(sway_clips):
     env = make_env(sway_clips, action_clip=10.0)
-    target = env._pd_targets(torch.full((6, 69), 5.0))
+    target = env.control.pd_targets(env.state, env.target().hinge, torch.full((6, 69), 5.0))
     assert torch.allclose(target, env.angles + math.pi / 2)
+    env.close()
+
+
+def test_pd_targets_take_the_turn_nearest_a_wound_up_hinge(sway_clips):
+    env = make_env(sway_clips)
+    perturb(env, 2 * math.pi)  # every hinge one full turn further: the same pose
+    target = env.control.pd_targets(env.state, env.target().hinge, torch.zeros(6, 69))
+    assert ((target - env.angles).abs() < 0.5).all()  # not a full turn back
     env.close()
