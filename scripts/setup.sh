@@ -4,9 +4,10 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# Headless rendering: EGL first, OSMesa as the fallback (see tennislab/viz/gl.py).
+# Headless rendering: EGL first, OSMesa as the fallback (see tennislab/viz/gl.py); chromium for
+# the browser viewer's screenshot test (tennislab/viz/viewer_browser.py).
 missing=()
-for pkg in libegl1 libosmesa6 libgl1 libglx-mesa0; do
+for pkg in libegl1 libosmesa6 libgl1 libglx-mesa0 chromium; do
   dpkg -s "$pkg" >/dev/null 2>&1 || missing+=("$pkg")
 done
 if [ ${#missing[@]} -gt 0 ]; then

@@ -29,6 +29,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
     "ball": ("tennislab.physics.cli:ball", "simulate one ball: flight with drag and Magnus, bounces, net"),
     "court": ("tennislab.viz.commands:court", "render the empty court of a surface preset (PNG, or an orbiting MP4)"),
+    "view": ("tennislab.viz.viewer:run", "a match record (session or rally) in the browser: play, scrub, camera presets, shot details"),
     "render": ("tennislab.eval.render:run", "MP4 of a match record (session or rally): the players and ball on the court"),
     "motion": ("motion data: generate, import, render, stats", {
         "generate": ("tennislab.motion.generator.library:run", "generate a seeded tennis motion dataset of one player style (rh1, rh2, lh2)"),
