@@ -17,8 +17,8 @@ import trimesh
 
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, ShotTable
+from tennislab.eval.render import record_qpos
 from tennislab.kinematics.rotations import matrix_to_quat
-from tennislab.motion.commands import clip_qpos
 from tennislab.sim.world import BALL_MARKER, WorldOptions, build_world
 from tennislab.viz.cameras import camera_preset
 
@@ -120,12 +120,7 @@ def record_world(record: MatchRecord) -> tuple[mujoco.MjModel, np.ndarray]:
     """The record's court and players as a compiled model, and its qpos at every frame (T, nq)."""
     model, layouts = build_world([p.humanoid_config() for p in record.players],
                                  options=WorldOptions(surface=record.surface))
-    qpos = np.tile(model.qpos0, (record.num_frames, 1))
-    for index, layout in enumerate(layouts):
-        # clip_qpos fills one player and leaves the rest at qpos0: take that player's columns
-        cols = np.r_[layout.root_qpos_adr : layout.root_qpos_adr + 7, layout.hinge_qpos_adr]
-        qpos[:, cols] = clip_qpos(record.player_clip(index), model, layout)[:, cols]
-    return model, qpos
+    return model, record_qpos(record, model, layouts)
 
 
 def geom_poses(model: mujoco.MjModel, qpos: np.ndarray, geom_ids: list[int]) -> GeomPoses:
