@@ -46,6 +46,9 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "train": ("tennislab.imitation.train:run", "PPO-train the physics tracker (stage pretrain on mocap, finetune on tennis); resumable"),
         "correct": ("tennislab.imitation.correct:run", "run a policy on every clip of a dataset; write the simulated motion (source=corrected)"),
     }),
+    "control": ("high-level tennis controller: train", {
+        "train": ("tennislab.control.train:run", "PPO-train the high-level policy over MVAE latents + wrist corrections, curriculum stage 1-3; resumable"),
+    }),
     "bench": ("run a benchmark; figures as ratios measured in one run", {
         "ball": ("tennislab.physics.bench:ball", "ball flight, forecasts of 4,096 balls and the swept racket test"),
         "sim": ("tennislab.sim.bench:run", "batched simulation: policy samples/s at 30 Hz beside the raw mujoco.rollout bound"),

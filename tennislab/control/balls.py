@@ -1,0 +1,231 @@
+"""The ball side of the tennis task: launches, flight, racket contact and the shot bookkeeping.
+
+`BallRound` holds one ball per environment through its life, batched in numpy:
+incoming (launched or hit toward the player) -> hit (flying back) or missed -> finished, when the
+next ball comes or the episode ends; each finished ball becomes one row of the match record's
+ShotTable (tennislab.eval.record). Everything is in the receiving player's own frame (near half).
+
+Per control frame the ball is flown in `substeps` physics steps, each tested against the racket
+head swept between its poses at the substep's ends (the kinematic world interpolates the head
+between control frames; the physics world gives the true head poses).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from tennislab.court.geometry import in_singles
+from tennislab.eval.record import ShotTable
+from tennislab.physics.forecast import forecast_shot
+from tennislab.physics.racket import RacketHead, swept_racket_hit
+from tennislab.physics.world import BOUNCE, BallFlight
+
+INCOMING, HIT, MISSED, IDLE = 0, 1, 2, 3
+"""a ball's state: on its way to the player, returned, gone past the player, out of play"""
+
+
+@dataclasses.dataclass(frozen=True)
+class BallRules:
+    """When an incoming ball counts as missed."""
+
+    behind_player_m: float = 1.5
+    """it is this far behind the player's root (along -y)"""
+    max_incoming_s: float = 3.5
+    """or this long since its launch"""
+    near_head_m: float = 1.5
+    """the swept test only runs for balls this close to the head at the substep's start"""
+    linger_s: float = 0.7
+    """a missed ball flies on this long, a returned one this long after its bounce (then it is
+    out of play: nothing more can happen to it, and flying it would only cost time)"""
+
+
+def spin_sign(vel: np.ndarray, spin: np.ndarray) -> np.ndarray:
+    """+1 topspin, -1 backspin, 0 none, per ball: the spin's component about z x the heading."""
+    horizontal = vel[:, :2] / np.maximum(np.linalg.norm(vel[:, :2], axis=1, keepdims=True), 1e-9)
+    axis = np.stack([-horizontal[:, 1], horizontal[:, 0]], axis=1)
+    return np.sign(np.einsum("ij,ij->i", spin[:, :2], axis))
+
+
+def spin_rps(vel: np.ndarray, spin: np.ndarray) -> np.ndarray:
+    """Signed spin (rev/s, + topspin) about the axis across the flight."""
+    horizontal = vel[:, :2] / np.maximum(np.linalg.norm(vel[:, :2], axis=1, keepdims=True), 1e-9)
+    axis = np.stack([-horizontal[:, 1], horizontal[:, 0]], axis=1)
+    return np.einsum("ij,ij->i", spin[:, :2], axis) / (2.0 * np.pi)
+
+
+ESTIMATE_HZ = 120.0
+"""RK4 rate of the bounce estimate at contact: within 1e-9 m of 1 kHz over a groundstroke's flight
+(tennislab.sim.world.ball_flight), for a ninth of the cost"""
+
+
+class BallRound:
+    """N balls, one per environment (or rally), with their shots' bookkeeping, in the court frame.
+
+    `side` is the receiving player's half per row (-1 near, +1 far). The current row belongs to
+    the receiver; in a rally, `handoff` passes a returned ball on to the other player at once and
+    keeps the hitter's row `pending` until the ball's first bounce tells how the shot ended.
+    """
+
+    def __init__(self, n: int, flight: BallFlight, head: RacketHead, rules: BallRules = BallRules()) -> None:
+        self.n, self.flight, self.head, self.rules = n, flight, head, rules
+        self.estimate_flight = dataclasses.replace(flight, substep_hz=ESTIMATE_HZ)
+        self.pos, self.vel, self.spin = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+        self.side = np.full(n, -1)
+        self.state = np.full(n, IDLE)
+        self.age_s = np.zeros(n)
+        """seconds since the current ball was launched (or handed over)"""
+        self.linger_s = np.zeros(n)
+        """seconds since it was missed or bounced after the return"""
+        self.estimated_bounce = np.full((n, 2), np.nan)
+        """where the returned ball will bounce, estimated at contact"""
+        self.estimated_in = np.zeros(n, bool)
+        self.estimated_topspin = np.zeros(n, bool)
+        self.launch_root = np.zeros((n, 2))
+        self.shots = ShotTable.empty(n)
+        """the current ball of each row"""
+        self.pending = ShotTable.empty(n)
+        """rallies: the hitter's shot, until its first bounce"""
+        self.finished: list[ShotTable] = []
+        self.frame = np.zeros(n, int)
+
+    @property
+    def in_play(self) -> np.ndarray:
+        """Balls flying (missed ones fly on for a while too)."""
+        return self.state != IDLE
+
+    @property
+    def returned(self) -> np.ndarray:
+        """The current ball was hit (until the next one comes)."""
+        return self.shots["hit"]
+
+    def _close(self, table: ShotTable, mask: np.ndarray) -> None:
+        mask = mask & (table["launch_frame"] >= 0)
+        if mask.any():
+            self.finished.append(table.select(mask))
+        for k, v in ShotTable.empty(int(mask.sum())).columns.items():
+            table.columns[k][mask] = v
+
+    def finish(self, mask: np.ndarray) -> None:
+        """Close the shots of `mask` (the rows of launched balls are kept)."""
+        self._close(self.pending, mask)
+        self._close(self.shots, mask)
+
+    def _open(self, mask: np.ndarray, target: np.ndarray, target_topspin: np.ndarray, root_xy: np.ndarray,
+              session: np.ndarray, hitter: np.ndarray | int) -> None:
+        self.state[mask] = INCOMING
+        self.age_s[mask] = 0.0
+        self.linger_s[mask] = 0.0
+        self.estimated_bounce[mask] = np.nan
+        self.estimated_in[mask] = False
+        self.estimated_topspin[mask] = False
+        self.launch_root[mask] = root_xy
+        s = self.shots.columns
+        s["session"][mask] = session
+        s["hitter"][mask] = hitter
+        s["launch_frame"][mask] = self.frame[mask]
+        s["incoming_speed"][mask] = np.linalg.norm(self.vel[mask], axis=1)
+        s["incoming_spin_rps"][mask] = spin_rps(self.vel[mask], self.spin[mask])
+        s["target"][mask] = target
+        s["target_topspin"][mask] = target_topspin
+
+    def launch(self, mask: np.ndarray, pos, vel, spin, target: np.ndarray, target_topspin: np.ndarray,
+               root_xy: np.ndarray, session: np.ndarray, hitter: np.ndarray | int = 0) -> None:
+        """Start new incoming balls in `mask` (arrays given for those rows only)."""
+        self.finish(mask)
+        self.pos[mask], self.vel[mask], self.spin[mask] = pos, vel, spin
+        self._open(mask, target, target_topspin, root_xy, session, hitter)
+
+    def handoff(self, mask: np.ndarray, target: np.ndarray, target_topspin: np.ndarray, root_xy: np.ndarray,
+                hitter: np.ndarray) -> None:
+        """Rallies: the balls of `mask` were just returned; they now come to the other player
+        (`hitter` (k,): that player's index), whose target and wanted spin are given."""
+        self._close(self.pending, mask)
+        for k, v in self.shots.columns.items():
+            self.pending.columns[k][mask] = v[mask]
+        self.side[mask] = -self.side[mask]
+        self._open(mask, target, target_topspin, root_xy, self.shots["session"][mask], hitter)
+
+    def clear(self, mask: np.ndarray) -> None:
+        """Episode reset: close the shots, nothing in play."""
+        self.finish(mask)
+        self.state[mask] = IDLE
+        self.pos[mask] = self.vel[mask] = self.spin[mask] = 0.0
+
+    def step(self, head0: tuple[np.ndarray, np.ndarray], head1: tuple[np.ndarray, np.ndarray], dt: float,
+             root_xy: np.ndarray, stroke: np.ndarray) -> np.ndarray:
+        """Fly every ball in play by dt, testing it against its receiver's racket head between poses
+        head0 -> head1 ((N,3) centres, (N,4) quaternions, court frame); `root_xy` (N,2) is the
+        receiver's root, `stroke` (N,) labels a hit. Returns the mask of balls hit now."""
+        active = np.nonzero(self.in_play)[0]
+        hit_now = np.zeros(self.n, bool)
+        if not len(active):
+            return hit_now
+        p0, v0, w0 = self.pos[active], self.vel[active], self.spin[active]
+        p1, v1, w1, events = self.flight.step(p0, v0, w0, dt)
+        incoming = self.state[active] == INCOMING
+        near = incoming & (np.linalg.norm(p0 - head0[0][active], axis=1) < self.rules.near_head_m)
+        s = self.shots.columns
+        if near.any():
+            rows = np.nonzero(near)[0]
+            idx = active[rows]
+            hit = swept_racket_hit(p0[rows], v0[rows], p1[rows], v1[rows], w0[rows], head0[0][idx], head0[1][idx],
+                                   head1[0][idx], head1[1][idx], dt, self.head, self.flight.params)
+            got = rows[hit.hit]
+            p1[got], v1[got], w1[got] = hit.pos[hit.hit], hit.vel[hit.hit], hit.spin[hit.hit]
+            h_idx = active[got]
+            hit_now[h_idx] = True
+            s["hit"][h_idx] = True
+            s["hit_frame"][h_idx] = self.frame[h_idx]
+            s["out_speed"][h_idx] = np.linalg.norm(v1[got], axis=1)
+            s["out_spin_rps"][h_idx] = spin_rps(v1[got], w1[got])
+            s["stroke"][h_idx] = stroke[h_idx]
+            s["reaction_distance"][h_idx] = np.linalg.norm(hit.contact_point[hit.hit][:, :2] - self.launch_root[h_idx], axis=1)
+        t_b, p_b = events.first(BOUNCE, len(active))
+        bounced = ~np.isnan(t_b)
+        if bounced.any():
+            idx, where = active[bounced], p_b[bounced][:, :2]
+            first_in = (self.state[idx] == INCOMING) & np.isnan(s["incoming_bounce"][idx, 0])
+            s["incoming_bounce"][idx[first_in]] = where[first_in]
+            # The returned shot's first bounce: the current row's (single player) or the pending one's (rally).
+            own = (self.state[idx] == HIT) & ~hit_now[idx] & np.isnan(s["bounce"][idx, 0])
+            self._land(self.shots, idx[own], where[own])
+            waiting = (self.pending["launch_frame"][idx] >= 0) & np.isnan(self.pending["bounce"][idx, 0]) & ~hit_now[idx]
+            self._land(self.pending, idx[waiting], where[waiting])
+            closed = np.zeros(self.n, bool)
+            closed[idx[waiting]] = True
+            self._close(self.pending, closed)
+        self.pos[active], self.vel[active], self.spin[active] = p1, v1, w1
+        self.state[hit_now] = HIT
+        self.age_s[active] += dt
+        # Missed: past the receiver, or too long in the air (it flies on, for the record's sake).
+        behind = (self.state == INCOMING) & ((self.side * (root_xy[:, 1] - self.pos[:, 1]) < -self.rules.behind_player_m) | (self.age_s > self.rules.max_incoming_s))
+        self.state[behind] = MISSED
+        lingering = (self.state == MISSED) | ((self.state == HIT) & ~np.isnan(s["bounce"][:, 0]))
+        self.linger_s[lingering] += dt
+        self.state[lingering & (self.linger_s > self.rules.linger_s)] = IDLE
+        return hit_now
+
+    def _land(self, table: ShotTable, rows: np.ndarray, where: np.ndarray) -> None:
+        """Write the first bounce after a return: in the hitter's opponent's court, and its error."""
+        t = table.columns
+        t["bounce"][rows] = where
+        landed_in = in_singles(where, -self.side[rows] if table is self.shots else self.side[rows])
+        t["bounce_in"][rows] = landed_in
+        t["bounce_error"][rows] = np.where(landed_in, np.linalg.norm(where - t["target"][rows], axis=1), np.nan)
+
+    def estimate_returns(self, mask: np.ndarray) -> None:
+        """At contact: where the returned balls of `mask` will bounce (the eq. 9 estimate) and their spin."""
+        if not mask.any():
+            return
+        shot = forecast_shot(self.pos[mask], self.vel[mask], self.spin[mask], self.estimate_flight,
+                             target_side=-self.side[mask], horizon_s=3.0, chunk_s=0.1)
+        self.estimated_bounce[mask] = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
+        self.estimated_in[mask] = shot.lands_in
+        self.estimated_topspin[mask] = spin_sign(self.vel[mask], self.spin[mask]) > 0
+
+    def take_finished(self) -> ShotTable:
+        out = ShotTable.concatenate(self.finished)
+        self.finished = []
+        return out

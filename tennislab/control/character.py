@@ -1,0 +1,289 @@
+"""The kinematic player of the high-level controller: MVAE pose + arm corrections + constraints.
+
+Each control step turns the high-level action into the next target pose (paper 7.1 and 7.4):
+1. the motion VAE decodes the next frame from its previous one and the action's latent;
+2. the action's three corrections set the swing arm's two wrist angles (not its twist) and the
+   elbow twist, in place of the decoded ones ("overwrite", the paper) or on top of them ("offset"),
+   within the humanoid's joint limits;
+3. the kinematic constraints turn the head and neck toward the ball and, in two-handed backhands,
+   bring the free hand onto the handle by inverse kinematics of its arm;
+4. forward kinematics gives the joints and the racket head.
+
+Everything works in the player's own frame: the near half (y < 0) facing +y, which is where the
+MVAE was trained. A far player is the same character seen through `tennislab.control.frames`.
+The MVAE is conditioned on its own decoded frames (its training distribution), never on the
+corrected pose.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Literal, Optional
+
+import torch
+
+from tennislab.embedding.features import POSE_DIM, features_to_pose
+from tennislab.embedding.rollout import MotionEmbedding, Rollout
+from tennislab.humanoid.builder import HumanoidConfig, build_model, hinge_names
+from tennislab.humanoid.racket import dominant_wrist, racket_frame_in_wrist
+from tennislab.humanoid.skeleton import JOINT_INDEX, PARENTS, joint_offsets
+from tennislab.kinematics.fk import forward_kinematics
+from tennislab.kinematics.rotations import (
+    euler_xyz_to_quat,
+    matrix_to_quat,
+    quat_apply,
+    quat_conjugate,
+    quat_multiply,
+    quat_normalize,
+    quat_to_6d,
+    quat_to_euler_xyz,
+)
+
+Tensor = torch.Tensor
+NUM_CORRECTIONS = 3
+"""dominant wrist: the two hinges that are not the twist; dominant elbow: the twist"""
+
+
+@dataclasses.dataclass
+class ConstraintConfig:
+    """The kinematic constraints of paper 7.4."""
+
+    look_at_ball: bool = True
+    max_look_deg: float = 70.0
+    """the head and neck turn toward the ball by at most this much in all"""
+    two_hand_grip: bool = True
+    """two-handed players: the free hand goes onto the handle by IK of its arm"""
+    grip_reach_m: float = 0.35
+    """the free hand is pulled onto the handle only when the MVAE already brings it this close
+    (a two-handed swing); farther away it is left free (the forehand side, the recovery)"""
+
+
+@dataclasses.dataclass
+class CharacterConfig:
+    corrections: Literal["overwrite", "offset"] = "overwrite"
+    """overwrite: the action gives the three joint angles (paper); offset: it adds to the MVAE's"""
+    correction_scale: float = 1.0
+    """radians per unit of action"""
+    constraints: ConstraintConfig = dataclasses.field(default_factory=ConstraintConfig)
+
+
+@dataclasses.dataclass
+class CharacterFrame:
+    """One frame of N characters, in their own frame (near half, facing +y)."""
+
+    root_pos: Tensor         # (N, 3)
+    rotations: Tensor        # (N, 24, 4) local, after corrections and constraints
+    positions: Tensor        # (N, 24, 3) world joints
+    world_rotations: Tensor  # (N, 24, 4)
+    phase: Tensor            # (N,)
+    racket_centre: Tensor    # (N, 3)
+    racket_quat: Tensor      # (N, 4) head frame: z is the face normal, x the shaft
+    features: Tensor         # (N, 288) pose features of this frame (the policy's character state)
+
+
+def player_humanoid(embedding: MotionEmbedding) -> HumanoidConfig:
+    """The body and racket of the player style an MVAE was trained on."""
+    from tennislab.motion.generator.library import GRIPS
+
+    return HumanoidConfig(
+        shape=embedding.shape, handedness=embedding.handedness, backhand=embedding.backhand,
+        grip=GRIPS.get(embedding.style, "eastern"),
+    )
+
+
+def _hinge_limits(cfg: HumanoidConfig) -> dict[str, tuple[float, float]]:
+    """Joint ranges (radians) of the humanoid's limited hinges, by unprefixed hinge name."""
+    model = build_model(cfg)
+    out = {}
+    for name in hinge_names():
+        j = model.joint(name)
+        if model.jnt_limited[j.id]:
+            out[name] = (float(model.jnt_range[j.id, 0]), float(model.jnt_range[j.id, 1]))
+    return out
+
+
+class KinematicCharacter:
+    """N players driven by high-level actions through a motion VAE; batched torch on the CPU."""
+
+    def __init__(self, embedding: MotionEmbedding, num: int, cfg: CharacterConfig = CharacterConfig(),
+                 humanoid: Optional[HumanoidConfig] = None) -> None:
+        self.embedding, self.cfg, self.num = embedding, cfg, num
+        self.humanoid = humanoid or player_humanoid(embedding)
+        self.fps = embedding.fps
+        self.offsets = torch.as_tensor(joint_offsets(self.humanoid.shape), dtype=torch.float32)
+        side = "R" if self.humanoid.handedness == "right" else "L"
+        free = "L" if side == "R" else "R"
+        self.wrist = dominant_wrist(self.humanoid.handedness)
+        self.elbow = JOINT_INDEX[f"{side}_Elbow"]
+        # Hinge x runs along the arm in the T-pose (the twist); y and z bend the wrist.
+        limits = _hinge_limits(self.humanoid)
+        names = [f"{side}_Wrist_y", f"{side}_Wrist_z", f"{side}_Elbow_x"]
+        self.correction_axes = torch.tensor([1, 2, 0])
+        full = (-math.pi, math.pi)
+        self.correction_lo = torch.tensor([limits.get(n, full)[0] for n in names])
+        self.correction_hi = torch.tensor([limits.get(n, full)[1] for n in names])
+        frame = racket_frame_in_wrist(self.humanoid.racket, self.humanoid.handedness, self.humanoid.grip, self.humanoid.shape)
+        self.racket_quat_in_wrist = matrix_to_quat(torch.as_tensor(frame.rotation, dtype=torch.float32))
+        self.head_in_wrist = torch.as_tensor(frame.head_centre, dtype=torch.float32)
+        self.second_grip_in_wrist = torch.as_tensor(frame.second_grip, dtype=torch.float32)
+        self.free_arm = (JOINT_INDEX[f"{free}_Shoulder"], JOINT_INDEX[f"{free}_Elbow"], JOINT_INDEX[f"{free}_Wrist"])
+        self.head_joints = (JOINT_INDEX["Neck"], JOINT_INDEX["Head"])
+        start = embedding.start_poses[:1].expand(num, -1).clone()
+        self.rollout = Rollout(embedding, start, decode_poses=True)
+        self.frame: Optional[CharacterFrame] = None
+        self.reset(torch.arange(num), start)
+
+    # -- reset ------------------------------------------------------------------------------------
+
+    def reset(self, envs: Tensor, start: Tensor) -> None:
+        """Put characters `envs` (indices) at start features (len(envs), 288)."""
+        if start.shape != (len(envs), POSE_DIM):
+            raise ValueError(f"start features must be ({len(envs)}, {POSE_DIM}), got {tuple(start.shape)}")
+        self.rollout.condition[envs] = self.embedding.normalizer.normalize(start.float())
+        self.rollout.root[envs] = start[:, :3].float()
+        root, rotations = features_to_pose(start.float(), None, self.fps)
+        frame = self._finish(root, rotations, torch.zeros(len(envs)), start.float(), None)
+        if self.frame is None:
+            self.frame = CharacterFrame(*(v.expand(self.num, *v.shape[1:]).clone() for v in dataclasses.astuple(frame)))
+        else:
+            for name, value in dataclasses.asdict(frame).items():
+                getattr(self.frame, name)[envs] = value
+
+    # -- one control step -------------------------------------------------------------------------
+
+    @torch.no_grad()
+    def step(self, latents: Tensor, corrections: Tensor, ball_pos: Optional[Tensor] = None) -> CharacterFrame:
+        """Decode and correct the next frame of every character; ball_pos (N, 3) (NaN rows: no
+        ball) steers the gaze."""
+        decoded = self.rollout.step(latents)
+        rotations = self.apply_corrections(decoded.rotations, corrections)
+        self.frame = self._finish(decoded.root_pos, rotations, decoded.phase, None, ball_pos)
+        return self.frame
+
+    def apply_corrections(self, rotations: Tensor, corrections: Tensor) -> Tensor:
+        """The swing arm's wrist (two angles) and elbow twist from the action, within joint limits."""
+        joints = torch.tensor([self.wrist, self.elbow])
+        angles = quat_to_euler_xyz(rotations[:, joints])
+        rows = torch.tensor([0, 0, 1])
+        given = corrections * self.cfg.correction_scale
+        if self.cfg.corrections == "offset":
+            given = angles[:, rows, self.correction_axes] + given
+        angles[:, rows, self.correction_axes] = torch.maximum(torch.minimum(given, self.correction_hi), self.correction_lo)
+        out = rotations.clone()
+        out[:, joints] = euler_xyz_to_quat(angles)
+        return out
+
+    def _finish(self, root: Tensor, rotations: Tensor, phase: Tensor, features: Optional[Tensor],
+                ball_pos: Optional[Tensor]) -> CharacterFrame:
+        cons = self.cfg.constraints
+        positions, world = forward_kinematics(root, rotations, self.offsets)
+        # The constraints change only the head's chain or the free arm's: refresh just those joints.
+        if cons.look_at_ball and ball_pos is not None:
+            rotations = look_at(rotations, positions, world, ball_pos, self.head_joints, math.radians(cons.max_look_deg))
+            positions, world = self._refresh(rotations, positions, world, self.head_joints)
+        if cons.two_hand_grip and self.humanoid.backhand == "two":
+            handle = positions[:, self.wrist] + quat_apply(world[:, self.wrist], self.second_grip_in_wrist.expand_as(root))
+            near = (positions[:, self.free_arm[2]] - handle).norm(dim=-1) < cons.grip_reach_m
+            if near.any():
+                rotations = rotations.clone()
+                rotations[near] = two_bone_ik(rotations[near], positions[near], world[near], handle[near], self.free_arm)
+                positions, world = self._refresh(rotations, positions, world, self.free_arm + (self.free_arm[2] + 2,))
+        wrist_q = world[:, self.wrist]
+        centre = positions[:, self.wrist] + quat_apply(wrist_q, self.head_in_wrist.expand_as(root))
+        racket_q = quat_multiply(wrist_q, self.racket_quat_in_wrist.expand_as(wrist_q))
+        if features is None:
+            features = self._features(root, rotations, positions)
+        return CharacterFrame(root, rotations, positions, world, phase, centre, racket_q, features)
+
+    def _refresh(self, rotations: Tensor, positions: Tensor, world: Tensor, joints: tuple[int, ...]) -> tuple[Tensor, Tensor]:
+        """Forward kinematics of `joints` alone (parents first), the rest kept."""
+        positions, world = positions.clone(), world.clone()
+        for j in sorted(joints):
+            parent = PARENTS[j]
+            positions[:, j] = positions[:, parent] + quat_apply(world[:, parent], self.offsets[j].expand_as(positions[:, j]))
+            world[:, j] = quat_multiply(world[:, parent], quat_normalize(rotations[:, j]))
+        return positions, world
+
+    def _features(self, root: Tensor, rotations: Tensor, positions: Tensor) -> Tensor:
+        """Pose features of the new frame against the previous one (backward differences)."""
+        prev = self.frame
+        if prev is None:
+            prev_root, prev_body = root, positions[:, 1:]
+        else:
+            prev_root, prev_body = prev.root_pos, prev.positions[:, 1:]
+        body = positions[:, 1:]
+        n = root.shape[0]
+        return torch.cat([
+            root, (root - prev_root) * self.fps, (body - root[:, None]).reshape(n, -1),
+            ((body - prev_body) * self.fps).reshape(n, -1), quat_to_6d(rotations).reshape(n, -1),
+        ], dim=-1)
+
+
+def _rotate_joint(rotations: Tensor, world: Tensor, joint: int, q_world: Tensor) -> Tensor:
+    """Local rotations with joint `joint` turned by world-frame rotation q_world (N, 4):
+    W' = q W, so L' = P^-1 q P L with P the parent's world rotation."""
+    parent = world[:, PARENTS[joint]]
+    local = quat_multiply(quat_conjugate(parent), quat_multiply(q_world, quat_multiply(parent, rotations[:, joint])))
+    out = rotations.clone()
+    out[:, joint] = quat_normalize(local)
+    return out
+
+
+def _arc(a: Tensor, b: Tensor, max_angle: Optional[float] = None, fraction: float = 1.0) -> Tensor:
+    """Quaternions (N, 4) turning directions a toward b (N, 3) by `fraction` of the shortest arc,
+    at most max_angle radians."""
+    a = a / a.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    b = b / b.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    axis = torch.cross(a, b, dim=-1)
+    sin = axis.norm(dim=-1)
+    angle = torch.atan2(sin, (a * b).sum(-1))
+    if max_angle is not None:
+        angle = angle.clamp(max=max_angle)
+    angle = angle * fraction
+    axis = axis / sin.clamp_min(1e-9)[:, None]
+    half = 0.5 * angle
+    q = torch.cat([torch.cos(half)[:, None], torch.sin(half)[:, None] * axis], dim=-1)
+    return torch.where((sin > 1e-7)[:, None], q, torch.tensor([1.0, 0.0, 0.0, 0.0]).expand_as(q))
+
+
+def look_at(rotations: Tensor, positions: Tensor, world: Tensor, target: Tensor, joints: tuple[int, int],
+            max_angle: float) -> Tensor:
+    """Turn the neck and head (half each) so the face (+y of the head in the rest pose) points at
+    `target` (N, 3); rows with a NaN target are left alone."""
+    neck, head = joints
+    valid = torch.isfinite(target).all(-1)
+    if not valid.any():
+        return rotations
+    target = torch.where(valid[:, None], target, positions[:, head] + quat_apply(world[:, head], torch.tensor([0.0, 1.0, 0.0]).expand_as(target)))
+    face = quat_apply(world[:, head], torch.tensor([0.0, 1.0, 0.0]).expand_as(target))
+    half = _arc(face, target - positions[:, head], max_angle, 0.5)
+    out = _rotate_joint(rotations, world, neck, half)
+    # The neck's turn carried the head along; turn the head by the other half about the same axis.
+    turned = world.clone()
+    turned[:, neck] = quat_multiply(world[:, PARENTS[neck]], out[:, neck])
+    return _rotate_joint(out, turned, head, half)
+
+
+def two_bone_ik(rotations: Tensor, positions: Tensor, world: Tensor, target: Tensor, arm: tuple[int, int, int]) -> Tensor:
+    """Shoulder and elbow rotations that put the wrist joint of `arm` (shoulder, elbow, wrist
+    indices) at target (N, 3), or as close as the arm reaches; analytic, batched."""
+    s_i, e_i, w_i = arm
+    s, e, w = positions[:, s_i], positions[:, e_i], positions[:, w_i]
+    upper, lower = (e - s).norm(dim=-1), (w - e).norm(dim=-1)
+    reach = (target - s).norm(dim=-1).clamp(min=(upper - lower).abs() + 1e-4, max=upper + lower - 1e-4)
+    # 1. Bend the elbow so the shoulder-wrist distance equals the reach (law of cosines).
+    cos_now = ((s - e) * (w - e)).sum(-1) / (upper * lower).clamp_min(1e-9)
+    cos_want = (upper**2 + lower**2 - reach**2) / (2.0 * upper * lower).clamp_min(1e-9)
+    bend = torch.acos(cos_now.clamp(-1, 1)) - torch.acos(cos_want.clamp(-1, 1))
+    axis = torch.cross(e - s, w - e, dim=-1)
+    fallback = torch.cross(e - s, torch.tensor([0.0, 0.0, 1.0]).expand_as(s), dim=-1)
+    axis = torch.where((axis.norm(dim=-1) > 1e-6)[:, None], axis, fallback)
+    axis = axis / axis.norm(dim=-1, keepdim=True).clamp_min(1e-9)
+    half = 0.5 * bend
+    q_elbow = torch.cat([torch.cos(half)[:, None], torch.sin(half)[:, None] * axis], dim=-1)
+    out = _rotate_joint(rotations, world, e_i, q_elbow)
+    w_new = e + quat_apply(q_elbow, w - e)
+    # 2. Swing the shoulder so the wrist points at the target.
+    q_shoulder = _arc(w_new - s, target - s)
+    return _rotate_joint(out, world, s_i, q_shoulder)

@@ -1,0 +1,361 @@
+"""The tennis task of the high-level policy (paper section 7), batched over N environments.
+
+One environment: the court, a ball machine on the far side and one player in its own frame (the
+near half). Each control step (30 Hz):
+1. the action (a motion-VAE latent and three swing-arm corrections) gives the next target pose
+   through `KinematicCharacter` (MVAE decode, corrections, kinematic constraints);
+2. the character follows it: in this kinematic world it *is* the target pose (the racket placed
+   by forward kinematics), which is the affordable pre-training world of issue 9;
+3. the ball flies `substeps` physics steps (120 Hz in stage 1, 360 Hz later), each swept against
+   the racket head between its poses; hits get the eq. 9 bounce estimate at once;
+4. balls launch every 2-2.5 s from the launcher's distribution, with a target bounce point and
+   a wanted spin drawn per ball (stage 1-2: three fixed targets, stage 3: continuous);
+5. reward eq. 8 before contact, eq. 9 after it (stage 1: eq. 8 only).
+
+Observation (paper 7.1, in court axes of the player's frame): the MVAE pose features of the
+character (288), the phase (sin, cos), the racket head (centre and its velocity relative to the
+root, face normal), the ball's next 10 forecast positions relative to the racket head with an
+"incoming" flag and the ball's velocity, and the target bounce point relative to the root with the
+wanted spin.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+from typing import Optional
+
+import numpy as np
+import torch
+
+from tennislab.control.balls import INCOMING, BallRound, BallRules
+from tennislab.control.character import NUM_CORRECTIONS, CharacterConfig, CharacterFrame, KinematicCharacter
+from tennislab.embedding.rollout import MotionEmbedding
+from tennislab.errors import UserError
+from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
+from tennislab.kinematics.rotations import quat_apply, quat_slerp
+from tennislab.physics.launcher import LaunchConfig, sample_launches
+from tennislab.physics.racket import RacketHead
+from tennislab.sim.world import ball_flight
+
+Range = tuple[float, float]
+FIXED_TARGETS = ((-3.0, 10.0), (0.0, 10.0), (3.0, 10.0))
+"""stage 1-2 return targets (facts.md)"""
+
+
+@dataclasses.dataclass
+class RewardConfig:
+    """Eq. 8: exp(-a_r |racket - ball|^2) exp(-a_theta |theta - pi|^2); eq. 9: exp(-a_b |bounce - target|^2)."""
+
+    racket_scale: float = 2.0
+    """alpha_r, 1/m^2"""
+    phase_scale: float = 2.0
+    """alpha_theta, 1/rad^2"""
+    bounce_scale: float = 0.25
+    """alpha_b, 1/m^2"""
+    position_weight: float = 0.15
+    """beyond the paper: a dense term before contact, exp(-a_p |racket_xy - hit_xy|^2), pulling
+    the racket toward where the incoming ball will first be at hitting height after its bounce.
+    Eq. 8 alone pays only when the racket is near the ball at the contact phase, which random
+    latents almost never achieve (measured: mean eq. 8 reward ~1e-5 per step for the first
+    65k samples); this term gives the reach stage a gradient from the first ball on. 0: off."""
+    position_scale: float = 0.5
+    """alpha_p, 1/m^2"""
+    ball_weight: float = 0.9
+    """weight of eq. 9 against eq. 8 once the ball reward is on (stages 2-3; the paper's 0.9)"""
+
+
+@dataclasses.dataclass
+class TaskConfig:
+    """One curriculum stage's task; `stage_task(stage)` gives the paper's three."""
+
+    stage: int = 1
+    """1: reach (eq. 8 only); 2: three fixed targets; 3: continuous targets"""
+    num_envs: int = 256
+    episode_frames: int = 300
+    """10 s at 30 Hz: four shots"""
+    physics_hz: int = 120
+    """ball and racket-contact rate (120 in stage 1, 360 after)"""
+    first_launch_s: Range = (0.2, 0.8)
+    launch: LaunchConfig = dataclasses.field(default_factory=LaunchConfig)
+    launch_pool: int = 2048
+    """distinct incoming balls drawn once from the launcher; each launch picks one at random"""
+    max_balls: Optional[int] = None
+    """stop launching after this many balls per episode (the evaluation protocol: 15)"""
+    start_x: Range = (-1.0, 1.0)
+    start_y: Range = (-13.75, -12.25)
+    """the player's root starts here (near the centre of the baseline)"""
+    target_x: Range = (-3.0, 3.0)
+    target_y: Range = (9.0, 11.0)
+    topspin_target_fraction: float = 0.7
+    """share of balls asked back with topspin (the rest with backspin)"""
+    forecast_frames: int = 10
+    forecast_stride: int = 3
+    """observed forecast positions are this many control frames apart (paper: 1, i.e. 0.3 s of
+    look-ahead; 3 gives 0.9 s, enough to start moving toward the ball on our budget)"""
+    hitting_height_m: float = 0.9
+    """an incoming ball is at hitting height when it first rises through this after its bounce"""
+    rules: BallRules = dataclasses.field(default_factory=BallRules)
+    reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    character: CharacterConfig = dataclasses.field(default_factory=CharacterConfig)
+    surface: str = "hard"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.stage not in (1, 2, 3):
+            raise UserError(f"stage must be 1, 2 or 3, got {self.stage}")
+        if self.num_envs < 1 or self.episode_frames < 2 or self.launch_pool < 1:
+            raise UserError("num_envs, episode_frames and launch_pool must be positive")
+        if self.physics_hz % 30:
+            raise UserError(f"physics_hz must be a multiple of the 30 Hz control rate, got {self.physics_hz}")
+        if self.forecast_frames < 1 or self.forecast_stride < 1:
+            raise UserError("forecast_frames and forecast_stride must be positive")
+
+
+def stage_task(stage: int, **overrides) -> TaskConfig:
+    """The paper's curriculum stage `stage` (7.3): 120 Hz then 360 Hz contact."""
+    return TaskConfig(stage=stage, physics_hz=120 if stage == 1 else 360, **overrides)
+
+
+def observation_size(forecast_frames: int) -> int:
+    return 288 + 2 + 9 + 3 * forecast_frames + 4 + 3
+
+
+class TennisEnv:
+    """N single-player tennis environments (kinematic world); the BatchedTask protocol of
+    tennislab.rl.vecenv (observe, step, num_envs, num_actions, episode_length_buf)."""
+
+    def __init__(self, embedding: MotionEmbedding, cfg: TaskConfig) -> None:
+        self.cfg = cfg
+        self.embedding = embedding
+        self.num_envs = cfg.num_envs
+        self.num_actions = embedding.latent_dim + NUM_CORRECTIONS
+        self.max_episode_length = cfg.episode_frames
+        self.fps = embedding.fps
+        self.substeps = cfg.physics_hz // round(self.fps)
+        self.rng = np.random.default_rng(cfg.seed)
+        self.torch_rng = torch.Generator().manual_seed(cfg.seed)
+        n = cfg.num_envs
+        self.character = KinematicCharacter(embedding, n, cfg.character)
+        humanoid = self.character.humanoid
+        self.flight = ball_flight(cfg.surface, cfg.physics_hz)
+        head = RacketHead(radius_m=humanoid.racket.head_radius_m, thickness_m=humanoid.racket.head_thickness_m)
+        self.balls = BallRound(n, self.flight, head, cfg.rules)
+        launch_cfg = dataclasses.replace(cfg.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1)
+        self.pool = sample_launches(cfg.launch_pool, self.rng, launch_cfg, self.flight)
+        self.pool_track = launch_tracks(self.pool, self.flight, self.fps, cfg.rules.max_incoming_s, self.substeps)
+        self.hit_frame, self.hit_xy = hitting_points(self.pool_track, self.pool.bounce_time * self.fps, cfg.hitting_height_m)
+        self.pick = np.zeros(n, int)
+        """the pool ball now incoming, per environment (its forecast is a lookup)"""
+        self.episode_length_buf = torch.zeros(n, dtype=torch.long)
+        self.next_launch = np.zeros(n, int)
+        self.balls_launched = np.zeros(n, int)
+        self.session = np.zeros(n, int)
+        """each episode is one session of the evaluation protocol, numbered in order of start"""
+        self.sessions_started = 0
+        self.target = np.zeros((n, 2))
+        self.target_topspin = np.ones(n, bool)
+        self.prev_racket = torch.zeros(n, 3)
+        self.sim_seconds = 0.0
+        self._recording: Optional[dict] = None
+        self._reset(np.ones(n, bool))
+
+    # -- episodes ---------------------------------------------------------------------------------
+
+    def _reset(self, mask: np.ndarray) -> None:
+        cfg = self.cfg
+        envs = np.nonzero(mask)[0]
+        k = len(envs)
+        if not k:
+            return
+        start = self.embedding.start_poses[torch.randint(len(self.embedding.start_poses), (k,), generator=self.torch_rng)].clone()
+        start[:, 0] = torch.as_tensor(self.rng.uniform(*cfg.start_x, k), dtype=torch.float32)
+        start[:, 1] = torch.as_tensor(self.rng.uniform(*cfg.start_y, k), dtype=torch.float32)
+        self.character.reset(torch.as_tensor(envs), start)
+        self.prev_racket[envs] = self.character.frame.racket_centre[envs]
+        self.balls.clear(mask)
+        self.balls.frame[mask] = 0
+        self.episode_length_buf[torch.as_tensor(envs)] = 0
+        self.next_launch[mask] = np.round(self.rng.uniform(*cfg.first_launch_s, k) * self.fps).astype(int)
+        self.balls_launched[mask] = 0
+        self.session[mask] = self.sessions_started + np.arange(k)
+        self.sessions_started += k
+
+    def _launch(self, mask: np.ndarray) -> None:
+        cfg = self.cfg
+        k = int(mask.sum())
+        pick = self.rng.integers(len(self.pool.pos), size=k)
+        if cfg.stage == 3:
+            target = np.stack([self.rng.uniform(*cfg.target_x, k), self.rng.uniform(*cfg.target_y, k)], 1)
+        else:
+            target = np.asarray(FIXED_TARGETS)[self.rng.integers(len(FIXED_TARGETS), size=k)]
+        topspin = self.rng.random(k) < cfg.topspin_target_fraction
+        self.target[mask], self.target_topspin[mask] = target, topspin
+        root_xy = self.character.frame.root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].numpy().astype(float)
+        self.balls.launch(mask, self.pool.pos[pick], self.pool.vel[pick], self.pool.spin[pick], target, topspin, root_xy, self.session[mask])
+        self.pick[mask] = pick
+        self.balls_launched[mask] += 1
+        interval = self.rng.uniform(*cfg.launch.interval_s, k)
+        self.next_launch[mask] = self.balls.frame[mask] + np.round(interval * self.fps).astype(int)
+
+    # -- stepping ---------------------------------------------------------------------------------
+
+    def step(self, actions: torch.Tensor):
+        t0 = time.perf_counter()
+        cfg = self.cfg
+        actions = actions.detach().float()
+        if actions.shape != (self.num_envs, self.num_actions) or not torch.isfinite(actions).all():
+            raise ValueError(f"actions must be finite ({self.num_envs}, {self.num_actions})")
+        latent, corrections = actions[:, : self.embedding.latent_dim], actions[:, self.embedding.latent_dim :]
+        before = self.character.frame
+        gaze = torch.as_tensor(np.where((self.balls.state == INCOMING)[:, None], self.balls.pos, np.nan), dtype=torch.float32)
+        frame = self.character.step(latent, corrections, gaze)
+        self._fly(before, frame)
+        self.balls.frame += 1
+        self.episode_length_buf += 1
+        launch = self.balls.frame >= self.next_launch
+        if cfg.max_balls is not None:
+            launch &= self.balls_launched < cfg.max_balls
+        if launch.any():
+            self._launch(launch)
+        reward, terms = self._reward(frame)
+        terminated = torch.as_tensor(self._fallen(frame))
+        truncated = (self.episode_length_buf >= cfg.episode_frames) & ~terminated
+        if self._recording is not None:
+            self._record_frame(frame)
+        info = {"terms": terms}
+        done = (terminated | truncated).numpy()
+        if done.any():
+            self._reset(done)
+        self.prev_racket = self.character.frame.racket_centre.clone()
+        self.sim_seconds += time.perf_counter() - t0
+        return self.observe(), reward, terminated, truncated, info
+
+    def _fly(self, before: CharacterFrame, after: CharacterFrame) -> None:
+        """The ball's substeps against the racket head swept from `before` to `after`."""
+        k = self.substeps
+        s = torch.arange(k + 1, dtype=torch.float64)[:, None] / k
+        c0, c1 = before.racket_centre.double(), after.racket_centre.double()
+        centres = (c0 + (c1 - c0) * s[..., None]).numpy()
+        quats = quat_slerp(before.racket_quat.double().expand(k + 1, -1, -1), after.racket_quat.double().expand(k + 1, -1, -1), s.expand(k + 1, self.num_envs)).numpy()
+        root_xy = after.root_pos[:, :2].double().numpy()
+        stroke = self._stroke(after)
+        hit_any = np.zeros(self.num_envs, bool)
+        for i in range(k):
+            hit_any |= self.balls.step((centres[i], quats[i]), (centres[i + 1], quats[i + 1]), 1.0 / (self.fps * k), root_xy, stroke)
+        self.balls.estimate_returns(hit_any)
+
+    def _stroke(self, frame: CharacterFrame) -> np.ndarray:
+        """forehand where the racket is on the dominant side of the body's heading, else backhand."""
+        forward = quat_apply(frame.rotations[:, 0], torch.tensor([0.0, 1.0, 0.0]).expand(self.num_envs, 3))
+        right = torch.stack([forward[:, 1], -forward[:, 0]], dim=1)
+        lateral = ((frame.racket_centre[:, :2] - frame.root_pos[:, :2]) * right).sum(-1).numpy()
+        dominant = 1.0 if self.character.humanoid.handedness == "right" else -1.0
+        return np.where(lateral * dominant >= 0.0, "forehand", "backhand")
+
+    def _fallen(self, frame: CharacterFrame) -> np.ndarray:
+        root = frame.root_pos.numpy()
+        bad = ~np.isfinite(root).all(1) | (root[:, 2] < 0.3) | (np.abs(root[:, 0]) > 10.0)
+        return bad | (root[:, 1] > -0.5) | (root[:, 1] < -20.0)
+
+    def _reward(self, frame: CharacterFrame) -> tuple[torch.Tensor, dict]:
+        r = self.cfg.reward
+        ball = torch.as_tensor(self.balls.pos, dtype=torch.float32)
+        incoming = torch.as_tensor(self.balls.state == INCOMING)
+        dist2 = ((frame.racket_centre - ball) ** 2).sum(-1)
+        dphase = torch.remainder(frame.phase - math.pi + math.pi, 2 * math.pi) - math.pi
+        r_contact = torch.exp(-r.racket_scale * dist2) * torch.exp(-r.phase_scale * dphase**2)
+        approaching = incoming & torch.as_tensor(np.round(self.balls.age_s * self.fps) <= self.hit_frame[self.pick])
+        reach2 = ((frame.racket_centre[:, :2] - torch.as_tensor(self.hit_xy[self.pick], dtype=torch.float32)) ** 2).sum(-1)
+        r_position = torch.where(approaching, torch.exp(-r.position_scale * reach2), 0.0)
+        r_racket = torch.where(incoming, (1.0 - r.position_weight) * r_contact + r.position_weight * r_position, 0.0)
+        est = self.balls.estimated_bounce
+        ok = self.balls.returned & np.isfinite(est[:, 0]) & (self.balls.estimated_topspin == self.target_topspin)
+        err2 = np.nan_to_num(((est - self.target) ** 2).sum(1), nan=0.0)
+        r_ball = torch.as_tensor(np.where(ok, np.exp(-r.bounce_scale * err2), 0.0), dtype=torch.float32)
+        if self.cfg.stage == 1:
+            reward = r_racket
+        else:
+            reward = (1.0 - r.ball_weight) * r_racket + r.ball_weight * r_ball
+        hit_rate = torch.as_tensor(self.balls.returned, dtype=torch.float32)
+        return reward, {"racket_reward": r_racket, "contact_reward": torch.where(incoming, r_contact, 0.0), "position_reward": r_position,
+                        "ball_reward": r_ball, "ball_returned": hit_rate}
+
+    # -- observation ------------------------------------------------------------------------------
+
+    def observe(self) -> torch.Tensor:
+        cfg = self.cfg
+        frames = np.round(self.balls.age_s * self.fps).astype(int)[:, None] + cfg.forecast_stride * np.arange(cfg.forecast_frames)
+        forecast = self.pool_track[self.pick[:, None], np.minimum(frames, self.pool_track.shape[1] - 1)]
+        return build_observation(self.character.frame, self.prev_racket, self.fps, forecast, self.balls.state == INCOMING,
+                                 self.balls.vel, self.target, self.target_topspin)
+
+    # -- recording --------------------------------------------------------------------------------
+
+    def start_recording(self) -> None:
+        """Keep every frame of every environment from now on (for evaluation and renders)."""
+        self._recording = {"root": [], "rot": [], "phase": [], "ball": []}
+
+    def _record_frame(self, frame: CharacterFrame) -> None:
+        rec = self._recording
+        rec["root"].append(frame.root_pos.numpy().copy())
+        rec["rot"].append(frame.rotations.numpy().copy())
+        rec["phase"].append(frame.phase.numpy().copy())
+        rec["ball"].append(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan))
+
+    def recorded(self, env: int, shots: ShotTable, name: str) -> MatchRecord:
+        """Environment `env`'s recorded frames as a one-player MatchRecord."""
+        rec = self._recording
+        if rec is None or not rec["root"]:
+            raise UserError("nothing was recorded")
+        h = self.character.humanoid
+        player = PlayerInfo(name=name, side=-1, handedness=h.handedness, backhand=h.backhand, grip=h.grip, shape=h.shape)
+        return MatchRecord(
+            fps=self.fps, players=[player], root_pos=np.stack(rec["root"])[:, env][None], rotations=np.stack(rec["rot"])[:, env][None],
+            phase=np.stack(rec["phase"])[:, env][None], ball_pos=np.stack(rec["ball"])[:, env], shots=shots,
+            kind="session", surface=self.cfg.surface,
+        )
+
+
+def launch_tracks(pool, flight, fps: float, seconds: float, substeps: int) -> np.ndarray:
+    """(P, F, 3) positions of every pool ball at the control frames after its launch, flown with
+    the environment's own flight and substeps: an incoming ball's forecast is then a lookup
+    (exact until the racket touches it), not a flight per step."""
+    frames = int(math.ceil(seconds * fps)) + 1
+    out = np.empty((len(pool.pos), frames, 3))
+    pos, vel, spin = pool.pos.copy(), pool.vel.copy(), pool.spin.copy()
+    out[:, 0] = pos
+    for f in range(1, frames):
+        for _ in range(substeps):
+            pos, vel, spin, _ = flight.step(pos, vel, spin, 1.0 / (fps * substeps))
+        out[:, f] = pos
+    return out
+
+
+def hitting_points(tracks: np.ndarray, bounce_frame: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray]:
+    """Per pool ball: the first control frame after its bounce at which it is at least `height`
+    up (or its highest point after the bounce), and where it is then (xy)."""
+    frames = np.arange(tracks.shape[1])
+    after = frames[None] > bounce_frame[:, None]
+    high = after & (tracks[..., 2] >= height)
+    first = np.where(high.any(1), high.argmax(1), np.where(after, tracks[..., 2], -np.inf).argmax(1))
+    return first, tracks[np.arange(len(tracks)), first, :2]
+
+
+def build_observation(frame: CharacterFrame, prev_racket: torch.Tensor, fps: float, forecast: np.ndarray, incoming: np.ndarray,
+                      ball_vel: np.ndarray, target: np.ndarray, target_topspin: np.ndarray) -> torch.Tensor:
+    """The high-level observation of N players, each in its own frame (see the module docstring)."""
+    n = frame.root_pos.shape[0]
+    racket = frame.racket_centre
+    flag = torch.as_tensor(incoming, dtype=torch.float32)[:, None]
+    ahead = (torch.as_tensor(forecast, dtype=torch.float32) - racket[:, None]).reshape(n, -1) * flag
+    normal = quat_apply(frame.racket_quat, torch.tensor([0.0, 0.0, 1.0]).expand(n, 3))
+    return torch.cat([
+        frame.features,
+        torch.stack([torch.sin(frame.phase), torch.cos(frame.phase)], 1),
+        racket - frame.root_pos, (racket - prev_racket) * fps, normal,
+        ahead, flag, torch.as_tensor(ball_vel, dtype=torch.float32) * flag,
+        torch.as_tensor(target, dtype=torch.float32) - frame.root_pos[:, :2],
+        torch.as_tensor(target_topspin, dtype=torch.float32)[:, None],
+    ], dim=1)
