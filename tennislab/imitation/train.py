@@ -34,6 +34,11 @@ FINETUNE_POWER_WEIGHT = 1e-8
 fine-tuning: sum_j (qdot_j tau_j)^2 averages ~5e5 W^2, so the penalty is ~0.005 per step against
 tracking rewards of 0.15-0.2: it shapes, it does not dominate."""
 
+IMITATION_LEARNING_RATE = 2e-4
+"""fixed learning rate of the imitation policy. rsl-rl's adaptive-KL schedule held its rate at the
+1e-5 floor through a whole run (fixed std 0.173 on 75 actions makes the KL jumpy); facts.md's fixed
+2e-5 / 1e-5 suit the paper's 1e9 samples, not the ~1e6-1e7 a CPU run gets."""
+
 
 @dataclasses.dataclass
 class TrainArgs:
@@ -58,7 +63,7 @@ class TrainArgs:
     torch_threads: int = 1
     """torch threads for the policy (the simulation has its own, env.nthread)"""
     env: ImitationEnvConfig = dataclasses.field(default_factory=ImitationEnvConfig)
-    ppo: PPOConfig = dataclasses.field(default_factory=PPOConfig)
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", learning_rate=IMITATION_LEARNING_RATE))
     progress_bar: bool = True
 
 

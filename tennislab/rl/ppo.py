@@ -159,6 +159,10 @@ class Trainer:
             )
         parts = {"actor": True, "critic": "critic_state_dict" in state, "optimizer": not weights_only}
         self.alg.load(state, parts, strict=True)
+        if self.cfg.schedule == "fixed":  # rsl-rl restores the saved rate; a fixed schedule runs at the configured one
+            self.alg.learning_rate = self.cfg.learning_rate
+            for group in self.alg.optimizer.param_groups:
+                group["lr"] = self.cfg.learning_rate
         if not weights_only:
             self.progress = Progress(**state["progress"])
         return state

@@ -102,3 +102,12 @@ def test_exported_actor_acts_like_the_trained_one(tmp_path):
 def test_a_fresh_actor_starts_near_zero_actions():
     trainer = Trainer(RslVecEnv(PointTask()), dataclasses.replace(SMALL, actor_output_gain=0.0), "unused")
     assert trainer.alg.actor(policy_observation(torch.randn(8, 3) * 10)).abs().max() == 0
+
+
+def test_a_fixed_schedule_resumes_at_the_configured_learning_rate(tmp_path):
+    fixed = dataclasses.replace(SMALL, schedule="fixed", learning_rate=3e-4)
+    Trainer(RslVecEnv(PointTask()), fixed, tmp_path / "run").train(1, show_progress=False)
+    slower = Trainer(RslVecEnv(PointTask()), dataclasses.replace(fixed, learning_rate=1e-4), tmp_path / "run")
+    slower.load(tmp_path / "run")
+    assert slower.alg.learning_rate == 1e-4
+    assert all(group["lr"] == 1e-4 for group in slower.alg.optimizer.param_groups)
