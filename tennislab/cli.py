@@ -46,6 +46,8 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "train": ("tennislab.imitation.train:run", "PPO-train the physics tracker (stage pretrain on mocap, finetune on tennis); resumable"),
         "correct": ("tennislab.imitation.correct:run", "run a policy on every clip of a dataset; write the simulated motion (source=corrected)"),
     }),
+    "rally": ("tennislab.eval.rally:run", "the main job: two shipped controllers play rallies; MP4 of the first, rally summary printed"),
+    "eval": ("tennislab.eval.protocol:run", "the paper's protocol: sessions of 15 random balls; hit rate, bounce-in, bounce error quantiles, motion quality, plots"),
     "control": ("high-level tennis controller: train", {
         "train": ("tennislab.control.train:run", "PPO-train the high-level policy over MVAE latents + wrist corrections, curriculum stage 1-3; resumable"),
     }),

@@ -49,3 +49,22 @@ def write_resolved_config(cfg: Any, out_dir: str | Path, name: str = RESOLVED_CO
         },
     )
     return path
+
+
+def from_dict(cls: type, data: dict[str, Any]) -> Any:
+    """The dataclass `cls` from to_dict's output (nested dataclasses and tuples restored); keys the
+    class does not know are ignored, missing ones keep their defaults."""
+    import typing
+
+    hints = typing.get_type_hints(cls)
+    kwargs = {}
+    for field in dataclasses.fields(cls):
+        if field.name not in data:
+            continue
+        value, kind = data[field.name], hints[field.name]
+        if dataclasses.is_dataclass(kind) and isinstance(value, dict):
+            value = from_dict(kind, value)
+        elif isinstance(value, list) and typing.get_origin(kind) is tuple:
+            value = tuple(tuple(v) if isinstance(v, list) else v for v in value)
+        kwargs[field.name] = value
+    return cls(**kwargs)

@@ -65,6 +65,9 @@ class CharacterConfig:
     """overwrite: the action gives the three joint angles (paper); offset: it adds to the MVAE's"""
     correction_scale: float = 1.0
     """radians per unit of action"""
+    latent_clip: float = 4.0
+    """latents are clamped to +- this many prior standard deviations: far outside the prior the
+    decoder extrapolates, and an autoregressive rollout can run away from the court"""
     constraints: ConstraintConfig = dataclasses.field(default_factory=ConstraintConfig)
 
 
@@ -156,7 +159,7 @@ class KinematicCharacter:
     def step(self, latents: Tensor, corrections: Tensor, ball_pos: Optional[Tensor] = None) -> CharacterFrame:
         """Decode and correct the next frame of every character; ball_pos (N, 3) (NaN rows: no
         ball) steers the gaze."""
-        decoded = self.rollout.step(latents)
+        decoded = self.rollout.step(latents.clamp(-self.cfg.latent_clip, self.cfg.latent_clip))
         rotations = self.apply_corrections(decoded.rotations, corrections)
         self.frame = self._finish(decoded.root_pos, rotations, decoded.phase, None, ball_pos)
         return self.frame
@@ -189,11 +192,20 @@ class KinematicCharacter:
                 rotations = rotations.clone()
                 rotations[near] = two_bone_ik(rotations[near], positions[near], world[near], handle[near], self.free_arm)
                 positions, world = self._refresh(rotations, positions, world, self.free_arm + (self.free_arm[2] + 2,))
+        return self._frame(root, rotations, positions, world, phase, features, self.frame)
+
+    def body_frame(self, root: Tensor, rotations: Tensor, phase: Tensor, previous: Optional[CharacterFrame]) -> CharacterFrame:
+        """The frame of a given pose of this body (the simulated character's, in the physics
+        world): joints, racket head and pose features against `previous` (None: at rest)."""
+        positions, world = forward_kinematics(root, rotations, self.offsets)
+        return self._frame(root, rotations, positions, world, phase, None, previous)
+
+    def _frame(self, root, rotations, positions, world, phase, features: Optional[Tensor], previous: Optional[CharacterFrame]) -> CharacterFrame:
         wrist_q = world[:, self.wrist]
         centre = positions[:, self.wrist] + quat_apply(wrist_q, self.head_in_wrist.expand_as(root))
         racket_q = quat_multiply(wrist_q, self.racket_quat_in_wrist.expand_as(wrist_q))
         if features is None:
-            features = self._features(root, rotations, positions)
+            features = self._features(root, rotations, positions, previous)
         return CharacterFrame(root, rotations, positions, world, phase, centre, racket_q, features)
 
     def _refresh(self, rotations: Tensor, positions: Tensor, world: Tensor, joints: tuple[int, ...]) -> tuple[Tensor, Tensor]:
@@ -205,9 +217,8 @@ class KinematicCharacter:
             world[:, j] = quat_multiply(world[:, parent], quat_normalize(rotations[:, j]))
         return positions, world
 
-    def _features(self, root: Tensor, rotations: Tensor, positions: Tensor) -> Tensor:
+    def _features(self, root: Tensor, rotations: Tensor, positions: Tensor, prev: Optional[CharacterFrame]) -> Tensor:
         """Pose features of the new frame against the previous one (backward differences)."""
-        prev = self.frame
         if prev is None:
             prev_root, prev_body = root, positions[:, 1:]
         else:

@@ -24,7 +24,8 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from typing import Optional
+from pathlib import Path
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -83,9 +84,11 @@ class TaskConfig:
     """distinct incoming balls drawn once from the launcher; each launch picks one at random"""
     max_balls: Optional[int] = None
     """stop launching after this many balls per episode (the evaluation protocol: 15)"""
-    start_x: Range = (-1.0, 1.0)
-    start_y: Range = (-13.75, -12.25)
-    """the player's root starts here (near the centre of the baseline)"""
+    start_x: Range = (-0.25, 0.25)
+    start_y: Range = (-0.25, 0.25)
+    """the player starts in one of its MVAE's ready poses, moved by this much (m) from where that
+    pose stood in the training data (behind the centre of the baseline). The MVAE conditions on
+    court position: a pose moved a metre away snaps back by ~0.4 m in its first decoded frame."""
     target_x: Range = (-3.0, 3.0)
     target_y: Range = (9.0, 11.0)
     topspin_target_fraction: float = 0.7
@@ -100,6 +103,18 @@ class TaskConfig:
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
     character: CharacterConfig = dataclasses.field(default_factory=CharacterConfig)
     surface: str = "hard"
+    world: Literal["kinematic", "physics"] = "kinematic"
+    """kinematic: the character is the target pose (cheap pre-training world); physics: the
+    low-level imitation policy tracks the target in MuJoCo and the simulated body plays"""
+    tracker: str = "models/imitation/policy.pt"
+    """the low-level policy of the physics world"""
+    body_physics_hz: int = 120
+    """simulation rate of the physics world's body (the low-level policy's training rate)"""
+    terminate_on_fall: bool = True
+    """end an episode when the root leaves the court area or drops (off for evaluation sessions)"""
+    stagger_episodes: bool = True
+    """start the environments at random points of their first episode (training); off for
+    evaluation, where every episode is one whole session"""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -138,6 +153,11 @@ class TennisEnv:
         self.torch_rng = torch.Generator().manual_seed(cfg.seed)
         n = cfg.num_envs
         self.character = KinematicCharacter(embedding, n, cfg.character)
+        self.body = None
+        if cfg.world == "physics":
+            from tennislab.control.physics import SimulatedBody
+
+            self.body = SimulatedBody(self.character, Path(cfg.tracker), cfg.body_physics_hz)
         humanoid = self.character.humanoid
         self.flight = ball_flight(cfg.surface, cfg.physics_hz)
         head = RacketHead(radius_m=humanoid.racket.head_radius_m, thickness_m=humanoid.racket.head_thickness_m)
@@ -160,6 +180,14 @@ class TennisEnv:
         self.sim_seconds = 0.0
         self._recording: Optional[dict] = None
         self._reset(np.ones(n, bool))
+        if cfg.stagger_episodes:
+            # Spread the first episodes' ends so that the batch does not see every ball at once.
+            self.episode_length_buf[:] = torch.randint(cfg.episode_frames, (n,), generator=self.torch_rng)
+
+    @property
+    def player_frame(self) -> CharacterFrame:
+        """What plays: the simulated body in the physics world, the kinematic character otherwise."""
+        return self.body.frame if self.body is not None else self.character.frame
 
     # -- episodes ---------------------------------------------------------------------------------
 
@@ -170,10 +198,12 @@ class TennisEnv:
         if not k:
             return
         start = self.embedding.start_poses[torch.randint(len(self.embedding.start_poses), (k,), generator=self.torch_rng)].clone()
-        start[:, 0] = torch.as_tensor(self.rng.uniform(*cfg.start_x, k), dtype=torch.float32)
-        start[:, 1] = torch.as_tensor(self.rng.uniform(*cfg.start_y, k), dtype=torch.float32)
+        start[:, 0] += torch.as_tensor(self.rng.uniform(*cfg.start_x, k), dtype=torch.float32)
+        start[:, 1] += torch.as_tensor(self.rng.uniform(*cfg.start_y, k), dtype=torch.float32)
         self.character.reset(torch.as_tensor(envs), start)
-        self.prev_racket[envs] = self.character.frame.racket_centre[envs]
+        if self.body is not None:
+            self.body.reset(mask)
+        self.prev_racket[envs] = self.player_frame.racket_centre[envs]
         self.balls.clear(mask)
         self.balls.frame[mask] = 0
         self.episode_length_buf[torch.as_tensor(envs)] = 0
@@ -192,7 +222,7 @@ class TennisEnv:
             target = np.asarray(FIXED_TARGETS)[self.rng.integers(len(FIXED_TARGETS), size=k)]
         topspin = self.rng.random(k) < cfg.topspin_target_fraction
         self.target[mask], self.target_topspin[mask] = target, topspin
-        root_xy = self.character.frame.root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].numpy().astype(float)
+        root_xy = self.player_frame.root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].numpy().astype(float)
         self.balls.launch(mask, self.pool.pos[pick], self.pool.vel[pick], self.pool.spin[pick], target, topspin, root_xy, self.session[mask])
         self.pick[mask] = pick
         self.balls_launched[mask] += 1
@@ -208,9 +238,12 @@ class TennisEnv:
         if actions.shape != (self.num_envs, self.num_actions) or not torch.isfinite(actions).all():
             raise ValueError(f"actions must be finite ({self.num_envs}, {self.num_actions})")
         latent, corrections = actions[:, : self.embedding.latent_dim], actions[:, self.embedding.latent_dim :]
-        before = self.character.frame
-        gaze = torch.as_tensor(np.where((self.balls.state == INCOMING)[:, None], self.balls.pos, np.nan), dtype=torch.float32)
+        before = self.player_frame
+        gaze = torch.as_tensor(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan), dtype=torch.float32)
+        self.prev_racket = before.racket_centre.clone()
         frame = self.character.step(latent, corrections, gaze)
+        if self.body is not None:
+            frame = self.body.step(frame)
         self._fly(before, frame)
         self.balls.frame += 1
         self.episode_length_buf += 1
@@ -220,7 +253,7 @@ class TennisEnv:
         if launch.any():
             self._launch(launch)
         reward, terms = self._reward(frame)
-        terminated = torch.as_tensor(self._fallen(frame))
+        terminated = torch.as_tensor(self._fallen(frame) & self.cfg.terminate_on_fall)
         truncated = (self.episode_length_buf >= cfg.episode_frames) & ~terminated
         if self._recording is not None:
             self._record_frame(frame)
@@ -228,7 +261,6 @@ class TennisEnv:
         done = (terminated | truncated).numpy()
         if done.any():
             self._reset(done)
-        self.prev_racket = self.character.frame.racket_centre.clone()
         self.sim_seconds += time.perf_counter() - t0
         return self.observe(), reward, terminated, truncated, info
 
@@ -288,7 +320,7 @@ class TennisEnv:
         cfg = self.cfg
         frames = np.round(self.balls.age_s * self.fps).astype(int)[:, None] + cfg.forecast_stride * np.arange(cfg.forecast_frames)
         forecast = self.pool_track[self.pick[:, None], np.minimum(frames, self.pool_track.shape[1] - 1)]
-        return build_observation(self.character.frame, self.prev_racket, self.fps, forecast, self.balls.state == INCOMING,
+        return build_observation(self.player_frame, self.prev_racket, self.fps, forecast, self.balls.state == INCOMING,
                                  self.balls.vel, self.target, self.target_topspin)
 
     # -- recording --------------------------------------------------------------------------------

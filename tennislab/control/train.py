@@ -48,6 +48,8 @@ class TrainArgs:
     max_hours: Optional[float] = None
     checkpoint_every_min: float = 3.0
     num_envs: int = 256
+    launch_pool: int = 2048
+    """distinct incoming balls drawn from the launcher at the start"""
     learning_rate: Optional[float] = None
     """None: the stage's (STAGE_PPO)"""
     action_std: Optional[float] = None
@@ -59,7 +61,7 @@ class TrainArgs:
 
 
 def make_task(args: TrainArgs) -> TaskConfig:
-    return stage_task(args.stage, num_envs=args.num_envs, seed=args.seed)
+    return stage_task(args.stage, num_envs=args.num_envs, launch_pool=args.launch_pool, seed=args.seed)
 
 
 def run(args: TrainArgs) -> dict:

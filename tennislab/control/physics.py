@@ -1,0 +1,78 @@
+"""The physics world of the high-level controller: the kinematic target tracked by the low-level policy.
+
+Each control step the kinematic character (MVAE pose, corrections, constraints) is the target
+frame; the low-level imitation policy (tennislab.imitation.tracker) turns it into PD targets and
+residual root forces for the simulated body in MuJoCo (tennislab.sim), and the *simulated* pose
+is what the high-level policy observes, what swings the racket at the ball and what is recorded.
+
+The ball stays ours (tennislab.control.balls, eq. 10 flight and the swept racket test against
+the simulated racket head); the ball's reaction on the racket is not applied to the simulated
+body here (a 57 g ball against the player's arm and a 0.3 kg racket).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tennislab.control.character import CharacterFrame, KinematicCharacter
+from tennislab.imitation.tracker import LowLevelTracker
+from tennislab.kinematics.fk import joint_angles_to_rotations, rotations_to_joint_angles
+from tennislab.sim.core import SimConfig
+from tennislab.sim.world import make_sim
+
+DEFAULT_TRACKER = Path("models/imitation/policy.pt")
+
+
+class SimulatedBody:
+    """N simulated copies of a character's body, each following its kinematic target."""
+
+    def __init__(self, character: KinematicCharacter, tracker: Path = DEFAULT_TRACKER, physics_hz: int = 120,
+                 nthread: int | None = None) -> None:
+        self.character = character
+        humanoid = character.humanoid
+        self.sim, (self.layout,) = make_sim([humanoid], SimConfig(num_worlds=character.num, physics_hz=physics_hz,
+                                                                   control_hz=round(character.fps), nthread=nthread))
+        self.tracker = LowLevelTracker.load(tracker, humanoid, self.layout, control_hz=character.fps)
+        self.ctrl = np.zeros((character.num, self.sim.model.nu))
+        self.frame: CharacterFrame | None = None
+        self.unstable = 0
+        """worlds the simulation guard had to reset (NaN or runaway velocities)"""
+        self.reset(np.ones(character.num, bool))
+
+    def _qpos(self, root: torch.Tensor, rotations: torch.Tensor) -> np.ndarray:
+        qpos = np.tile(self.sim.model.qpos0, (len(root), 1))
+        root_quat, angles = rotations_to_joint_angles(rotations.double())
+        a = self.layout.root_qpos_adr
+        qpos[:, a : a + 3] = root.double().numpy()
+        qpos[:, a + 3 : a + 7] = root_quat.numpy()
+        qpos[:, self.layout.hinge_qpos_adr] = angles.reshape(len(root), -1).numpy()
+        return qpos
+
+    def reset(self, mask: np.ndarray) -> None:
+        """Put the bodies of `mask` on their character's current kinematic frame, at rest."""
+        rows = torch.as_tensor(np.nonzero(mask)[0])
+        kin = self.character.frame
+        self.sim.reset(mask, self._qpos(kin.root_pos[rows], kin.rotations[rows]), np.zeros((len(rows), self.sim.model.nv)))
+        fresh = self.character.body_frame(kin.root_pos[rows], kin.rotations[rows], kin.phase[rows], None)
+        if self.frame is None:
+            self.frame = fresh
+            return
+        for name in CharacterFrame.__dataclass_fields__:
+            getattr(self.frame, name)[rows] = getattr(fresh, name)
+
+    def step(self, target: CharacterFrame) -> CharacterFrame:
+        """One control step of physics toward `target`; the simulated frame (its phase is the target's)."""
+        self.tracker.act(self.sim.get_state(), target.root_pos.double(), target.rotations.double(), self.ctrl)
+        info = self.sim.step(self.ctrl)
+        self.unstable += int(info.unstable.sum())
+        state = self.sim.get_state()
+        a = self.layout.root_qpos_adr
+        root = torch.as_tensor(state.qpos[:, a : a + 3], dtype=torch.float32)
+        quat = torch.as_tensor(state.qpos[:, a + 3 : a + 7], dtype=torch.float32)
+        angles = torch.as_tensor(state.qpos[:, self.layout.hinge_qpos_adr], dtype=torch.float32).reshape(len(root), -1, 3)
+        rotations = joint_angles_to_rotations(quat, angles)
+        self.frame = self.character.body_frame(root, rotations, target.phase, self.frame)
+        return self.frame

@@ -1,0 +1,55 @@
+"""A trained high-level controller, loaded for play: its actor, motion VAE and task settings."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import torch
+
+from tennislab.config import from_dict
+from tennislab.control.env import TaskConfig
+from tennislab.embedding.rollout import MotionEmbedding
+from tennislab.errors import UserError
+from tennislab.rl.ppo import load_actor
+from tennislab.rl.vecenv import policy_observation
+
+SHIPPED = Path("models/control")
+
+
+def shipped_policy(style: str) -> Path:
+    """The shipped controller of a player style."""
+    return SHIPPED / style / "policy.pt"
+
+
+@dataclasses.dataclass
+class Controller:
+    """The deterministic policy (action mean) of a high-level checkpoint and what it was trained with."""
+
+    actor: torch.nn.Module
+    embedding: MotionEmbedding
+    task: TaskConfig
+    """the training task (observation layout, character and reward settings)"""
+    meta: dict
+    path: Path
+
+    @property
+    def style(self) -> str:
+        return self.embedding.style
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Controller":
+        path = Path(path)
+        actor, state = load_actor(path)
+        meta = state.get("meta", {})
+        if meta.get("task") != "tennis":
+            raise UserError(f"{path} is not a high-level tennis controller (its task is {meta.get('task')!r})")
+        embedding_file = Path(meta["embedding"])
+        if not embedding_file.is_file():  # a shipped policy names its VAE relative to the repository
+            embedding_file = Path("models/embedding") / meta["style"] / "mvae.pt"
+        return cls(actor=actor, embedding=MotionEmbedding.load(embedding_file), task=from_dict(TaskConfig, meta["env"]),
+                   meta=meta, path=path)
+
+    @torch.no_grad()
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.actor(policy_observation(obs))

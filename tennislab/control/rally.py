@@ -1,0 +1,248 @@
+"""Two-player rallies (paper 9.3): two trained controllers on both sides of the net.
+
+Each player lives in its own frame, the near half facing +y, where its controller was trained;
+the far player's frame is the court turned half a turn about z (`to_player` / `to_court`).
+R rallies run batched. A rally starts with a ball from the launcher to the near player; every
+return is handed to the other player at once, with a new target in that player's opponent's
+court. A rally ends when the receiver misses, when a return bounces outside the receiver's
+singles court (or never crosses the net), or after `max_shots` returns.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from tennislab.control.balls import INCOMING, BallRound
+from tennislab.control.character import CharacterFrame, KinematicCharacter
+from tennislab.control.env import build_observation
+from tennislab.control.policy import Controller
+from tennislab.court.geometry import in_singles
+from tennislab.errors import UserError
+from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
+from tennislab.kinematics.rotations import quat_multiply, quat_slerp
+from tennislab.physics.forecast import RollingForecast
+from tennislab.physics.launcher import sample_launches
+from tennislab.physics.racket import RacketHead
+from tennislab.sim.world import ball_flight
+
+HALF_TURN = np.array([-1.0, -1.0, 1.0])
+"""the far player's frame: x and y flipped (a half turn about z); its own inverse"""
+HALF_TURN_QUAT = torch.tensor([0.0, 0.0, 0.0, 1.0])
+
+
+def to_player(vectors: np.ndarray, side: np.ndarray | int) -> np.ndarray:
+    """Court-frame vectors (..., 3) (positions, velocities, spins alike) into the frame of the
+    player on `side` (-1 near: unchanged, +1 far: turned half a turn); the map is its own inverse."""
+    side = np.asarray(side)
+    return np.where((side > 0)[..., None], vectors * HALF_TURN, vectors) if side.ndim else (vectors * HALF_TURN if side > 0 else vectors)
+
+
+to_court = to_player
+
+
+@dataclasses.dataclass
+class RallyConfig:
+    rallies: int = 32
+    """rallies played at once"""
+    max_shots: int = 40
+    """a rally still going after this many returns is stopped (counted as unfinished)"""
+    max_seconds: float = 60.0
+    physics_hz: int = 360
+    first_launch_s: float = 0.5
+    surface: str = "hard"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.rallies < 1 or self.max_shots < 1 or self.max_seconds <= 0:
+            raise UserError("rallies, max_shots and max_seconds must be positive")
+        if self.physics_hz % 30:
+            raise UserError(f"physics_hz must be a multiple of 30, got {self.physics_hz}")
+
+
+class Rally:
+    """R rallies between `near` and `far` controllers."""
+
+    def __init__(self, near: Controller, far: Controller, cfg: RallyConfig = RallyConfig()) -> None:
+        if abs(near.embedding.fps - far.embedding.fps) > 1e-6:
+            raise UserError("the two controllers run at different frame rates")
+        self.cfg, self.controllers = cfg, (near, far)
+        self.fps = near.embedding.fps
+        r = cfg.rallies
+        self.rng = np.random.default_rng(cfg.seed)
+        gen = torch.Generator().manual_seed(cfg.seed)
+        self.players = []
+        for c, side in zip(self.controllers, (-1, 1)):
+            ch = KinematicCharacter(c.embedding, r, c.task.character)
+            start = c.embedding.start_poses[torch.randint(len(c.embedding.start_poses), (r,), generator=gen)].clone()
+            ch.reset(torch.arange(r), start)
+            self.players.append(ch)
+        self.substeps = cfg.physics_hz // round(self.fps)
+        self.flight = ball_flight(cfg.surface, cfg.physics_hz)
+        rk = self.players[0].humanoid.racket
+        self.balls = BallRound(r, self.flight, RacketHead(radius_m=rk.head_radius_m, thickness_m=rk.head_thickness_m), near.task.rules)
+        task = near.task
+        self.stride, self.frames = task.forecast_stride, task.forecast_frames
+        self.forecast = RollingForecast(dataclasses.replace(self.flight, substep_hz=120.0), r, frames=(self.frames - 1) * self.stride + 1, rate_hz=self.fps)
+        self.feed = sample_launches(r, self.rng, dataclasses.replace(task.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1), self.flight)
+        self.receiver = np.zeros(r, int)
+        self.target_own = np.zeros((2, r, 2))
+        """each player's current target, in its own frame"""
+        self.topspin = np.ones((2, r), bool)
+        self.shots_played = np.zeros(r, int)
+        self.over = np.zeros(r, bool)
+        self.frame = 0
+        self.prev_racket = [p.frame.racket_centre.clone() for p in self.players]
+        self.history: dict[str, list] = {"root": [], "rot": [], "phase": [], "ball": []}
+
+    # -- targets and frames -----------------------------------------------------------------------
+
+    def _draw_targets(self, player: int, mask: np.ndarray) -> None:
+        task = self.controllers[player].task
+        k = int(mask.sum())
+        self.target_own[player, mask] = np.stack([self.rng.uniform(*task.target_x, k), self.rng.uniform(*task.target_y, k)], 1)
+        self.topspin[player, mask] = self.rng.random(k) < task.topspin_target_fraction
+
+    def _court_frame(self, player: int, frame: CharacterFrame) -> tuple[np.ndarray, np.ndarray]:
+        """Racket head centre and quaternion of `player` in the court frame (float64)."""
+        centre = frame.racket_centre.double().numpy()
+        quat = frame.racket_quat.double()
+        if player == 1:
+            centre = centre * HALF_TURN
+            quat = quat_multiply(HALF_TURN_QUAT.double().expand_as(quat), quat)
+        return centre, quat.numpy()
+
+    # -- one step ---------------------------------------------------------------------------------
+
+    def step(self) -> None:
+        cfg = self.cfg
+        before = [p.frame for p in self.players]
+        in_play = self.balls.in_play
+        forecast = self.forecast.positions[:, :: self.stride]
+        for i, (player, controller) in enumerate(zip(self.players, self.controllers)):
+            side = -1 if i == 0 else 1
+            incoming = (self.balls.state == INCOMING) & (self.receiver == i) & ~self.over
+            obs = build_observation(player.frame, self.prev_racket[i], self.fps, to_player(forecast, side), incoming,
+                                    to_player(self.balls.vel, side), self.target_own[i], self.topspin[i])
+            actions = controller.act(obs)
+            latent, corrections = actions[:, : controller.embedding.latent_dim], actions[:, controller.embedding.latent_dim :]
+            gaze = torch.as_tensor(np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan), dtype=torch.float32)
+            self.prev_racket[i] = player.frame.racket_centre.clone()
+            player.step(latent, corrections, gaze)
+        self._fly(before)
+        self.frame += 1
+        self.balls.frame += 1
+        if self.frame == round(cfg.first_launch_s * self.fps):
+            self._launch_feed()
+        self.forecast.advance()
+        self._judge()
+        self._record()
+
+    def _launch_feed(self) -> None:
+        every = np.ones(self.cfg.rallies, bool)
+        self._draw_targets(0, every)
+        root = self.players[0].frame.root_pos[:, :2].double().numpy()
+        self.balls.launch(every, self.feed.pos, self.feed.vel, self.feed.spin, self.target_own[0], self.topspin[0], root,
+                          np.arange(self.cfg.rallies), hitter=0)
+        self.forecast.reset(every, self.balls.pos, self.balls.vel, self.balls.spin)
+
+    def _fly(self, before: list[CharacterFrame]) -> None:
+        k = self.substeps
+        s = torch.arange(k + 1, dtype=torch.float64)[:, None] / k
+        heads = []
+        for i, player in enumerate(self.players):
+            c0, q0 = self._court_frame(i, before[i])
+            c1, q1 = self._court_frame(i, player.frame)
+            c0t, c1t = torch.as_tensor(c0), torch.as_tensor(c1)
+            centres = (c0t + (c1t - c0t) * s[..., None]).numpy()
+            quats = quat_slerp(torch.as_tensor(q0).expand(k + 1, -1, -1), torch.as_tensor(q1).expand(k + 1, -1, -1), s.expand(k + 1, self.cfg.rallies)).numpy()
+            heads.append((centres, quats))
+        far = (self.receiver == 1)[:, None]
+        centres = np.where(far, heads[1][0], heads[0][0])
+        quats = np.where(far, heads[1][1], heads[0][1])
+        roots = [to_court(p.frame.root_pos.double().numpy(), side) for p, side in zip(self.players, (-1, 1))]
+        root_xy = np.where(far, roots[1], roots[0])[:, :2]
+        stroke = np.full(self.cfg.rallies, "")
+        hit_any = np.zeros(self.cfg.rallies, bool)
+        for j in range(k):
+            hit_now = self.balls.step((centres[j], quats[j]), (centres[j + 1], quats[j + 1]), 1.0 / (self.fps * k), root_xy, stroke)
+            hit_any |= hit_now
+        hit_any &= ~self.over
+        if hit_any.any():
+            self._handoff(hit_any)
+
+    def _handoff(self, mask: np.ndarray) -> None:
+        """Returns of `mask` go to the other player, with that player's new target."""
+        self.shots_played[mask] += 1
+        new = 1 - self.receiver
+        for player in (0, 1):
+            rows = mask & (new == player)
+            if rows.any():
+                self._draw_targets(player, rows)
+        target_court = np.where((new == 1)[:, None], self.target_own[1] * HALF_TURN[:2], self.target_own[0])
+        topspin = np.where(new == 1, self.topspin[1], self.topspin[0])
+        roots = [to_court(p.frame.root_pos.double().numpy(), side) for p, side in zip(self.players, (-1, 1))]
+        root_xy = np.where((new == 1)[:, None], roots[1], roots[0])[:, :2]
+        self.balls.handoff(mask, target_court[mask], topspin[mask], root_xy[mask], new[mask])
+        self.receiver[mask] = new[mask]
+        self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
+
+    def _judge(self) -> None:
+        """End rallies: a miss, a return bouncing outside the receiver's court, or enough shots."""
+        s = self.balls.shots
+        side = np.where(self.receiver == 1, 1, -1)
+        bounced = ~np.isnan(s["incoming_bounce"][:, 0])
+        out = bounced & ~in_singles(np.nan_to_num(s["incoming_bounce"]), side) & (self.shots_played > 0)
+        missed = (self.balls.state != INCOMING) & (s["launch_frame"] >= 0) & ~s["hit"]
+        self.over |= out | missed | (self.shots_played >= self.cfg.max_shots)
+
+    def _record(self) -> None:
+        h = self.history
+        roots, rots = [], []
+        for player, side in zip(self.players, (-1, 1)):
+            f = player.frame
+            roots.append(to_court(f.root_pos.numpy(), side))
+            rot = f.rotations.numpy().copy()
+            if side > 0:
+                rot[:, 0] = quat_multiply(HALF_TURN_QUAT.expand(len(rot), 4), f.rotations[:, 0]).numpy()
+            rots.append(rot)
+        h["root"].append(np.stack(roots))
+        h["rot"].append(np.stack(rots))
+        h["phase"].append(np.stack([p.frame.phase.numpy() for p in self.players]))
+        h["ball"].append(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan))
+
+    # -- whole rallies ----------------------------------------------------------------------------
+
+    def play(self, progress: bool = True) -> ShotTable:
+        """Run until every rally is over (plus a second for the last ball) or max_seconds."""
+        limit = int(self.cfg.max_seconds * self.fps)
+        settle: Optional[int] = None
+        bar = tqdm(total=limit, desc="rally", unit="frame", disable=not progress, dynamic_ncols=True)
+        while self.frame < limit:
+            self.step()
+            bar.update(1)
+            if settle is None and self.over.all():
+                settle = self.frame + int(self.fps)
+            if settle is not None and self.frame >= settle:
+                break
+        bar.close()
+        self.balls.finish(np.ones(self.cfg.rallies, bool))
+        return self.balls.take_finished()
+
+    def record(self, rally: int, shots: ShotTable) -> MatchRecord:
+        """Rally `rally` as a two-player MatchRecord."""
+        h = self.history
+        infos = []
+        for c, p, side in zip(self.controllers, self.players, (-1, 1)):
+            hc = p.humanoid
+            infos.append(PlayerInfo(name=c.style, side=side, handedness=hc.handedness, backhand=hc.backhand, grip=hc.grip, shape=hc.shape))
+        return MatchRecord(
+            fps=self.fps, players=infos, root_pos=np.stack(h["root"], 1)[:, :, rally], rotations=np.stack(h["rot"], 1)[:, :, rally],
+            phase=np.stack(h["phase"], 1)[:, :, rally], ball_pos=np.stack(h["ball"])[:, rally],
+            shots=shots.select(shots["session"] == rally), kind="rally", surface=self.cfg.surface,
+            meta={"near": str(self.controllers[0].path), "far": str(self.controllers[1].path)},
+        )

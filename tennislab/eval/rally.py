@@ -1,0 +1,93 @@
+"""`tennislab rally`: two shipped controllers play rallies; the main job.
+
+With no arguments it plays rallies between the shipped right-handed one-handed (near) and
+left-handed two-handed (far) players on a hard court, renders the first one from the broadcast
+camera to out/rally/rally.mp4 and prints the rally summary (lengths, who missed, how).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import time
+from pathlib import Path
+from typing import Optional
+
+import torch
+
+from tennislab.config import write_resolved_config
+from tennislab.control.policy import Controller, shipped_policy
+from tennislab.control.rally import Rally, RallyConfig
+from tennislab.errors import UserError
+from tennislab.io import write_json
+
+
+@dataclasses.dataclass
+class RallyArgs:
+    near: str = "rh1"
+    """near player: a shipped style (rh1, rh2, lh2) or a controller checkpoint path"""
+    far: str = "lh2"
+    """far player: a shipped style or a controller checkpoint path"""
+    out: Path = Path("out/rally")
+    """rally.mp4, rally_000.npz (match record), shots.npz, summary.json, report.md, config.json"""
+    rallies: int = 16
+    """rallies played at once for the statistics; the first is rendered"""
+    max_shots: int = 40
+    max_seconds: float = 30.0
+    surface: str = "hard"
+    seed: int = 0
+    camera: str = "broadcast"
+    width: int = 640
+    height: int = 360
+    video: bool = True
+    torch_threads: int = 1
+
+
+def _controller(name: str) -> Controller:
+    path = Path(name)
+    if not path.suffix:
+        path = shipped_policy(name)
+        if not path.is_file():
+            raise UserError(f"no shipped controller for style {name!r} (looked for {path})")
+    return Controller.load(path)
+
+
+def run(args: RallyArgs) -> dict:
+    from tennislab.eval.metrics import summarize_rallies, write_report
+    from tennislab.eval.protocol import save_shots
+
+    torch.set_num_threads(args.torch_threads)
+    started = time.perf_counter()
+    near, far = _controller(args.near), _controller(args.far)
+    rally = Rally(near, far, RallyConfig(rallies=args.rallies, max_shots=args.max_shots, max_seconds=args.max_seconds,
+                                         surface=args.surface, seed=args.seed))
+    shots = rally.play()
+    record = rally.record(0, shots)
+    summary = {"near": near.style, "far": far.style, "rallies": summarize_rallies(shots)}
+    args.out.mkdir(parents=True, exist_ok=True)
+    record.save(args.out / "rally_000.npz")
+    save_shots(shots, args.out / "shots.npz")
+    if args.video:
+        from tennislab.eval.render import render_record
+        from tennislab.viz.render import RenderConfig
+
+        render_record(record, args.out / "rally.mp4", camera=args.camera,
+                      config=RenderConfig(width=args.width, height=args.height, shadows=False))
+    summary["wall_s"] = round(time.perf_counter() - started, 1)
+    write_json(args.out / "summary.json", summary)
+    write_report({"rallies": summary["rallies"]}, args.out / "report.md", title=f"Rallies: {near.style} (near) vs {far.style} (far)")
+    write_resolved_config(args, args.out)
+    print(_describe(summary, record.shots, args.out))
+    return summary
+
+
+def _describe(summary: dict, first: "object", out: Path) -> str:
+    r = summary["rallies"]
+    lines = [f"{summary['near']} (near) vs {summary['far']} (far): {r.get('rallies')} rallies"]
+    for key in ("mean", "median", "max"):
+        if key in r.get("length", {}):
+            lines.append(f"  rally length {key}: {r['length'][key]}")
+    hits = int(first["hit"].sum())
+    lines.append(f"  rendered rally: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
+    lines.append(f"  wrote {out}/ in {summary['wall_s']} s")
+    return "\n".join(lines)

@@ -1,0 +1,34 @@
+import pytest
+import torch
+
+from tennislab.cli import main
+from tennislab.control.policy import Controller
+from tennislab.control.train import STAGE_PPO, TrainArgs, run
+from tennislab.errors import UserError
+from tennislab.rl.ppo import PPOConfig, read_checkpoint
+from tests.control.conftest import RH2_VAE
+
+
+def test_checkpoint_loads_as_a_controller(tiny_checkpoint, embedding):
+    controller = Controller.load(tiny_checkpoint)
+    assert controller.style == "rh2" and controller.task.stage == 1
+    actions = controller.act(torch.zeros(3, 336))
+    assert actions.shape == (3, embedding.latent_dim + 3) and torch.isfinite(actions).all()
+
+
+def test_next_stage_starts_from_the_previous_weights_with_its_own_noise(tiny_checkpoint, tmp_path):
+    ppo = PPOConfig(schedule="fixed", hidden_dims=(32,), horizon=4, num_mini_batches=1, num_epochs=1)
+    out = tmp_path / "stage2"
+    run(TrainArgs(out=out, stage=2, style="rh2", embedding=RH2_VAE, init_from=tiny_checkpoint, iterations=1, num_envs=4,
+                  launch_pool=8, progress_bar=False, ppo=ppo))
+    state = read_checkpoint(out / "latest.pt")
+    assert state["meta"]["stage"] == 2 and state["ppo"]["learning_rate"] == STAGE_PPO[2][0]
+    std = state["actor_state_dict"]["distribution.std_param"]
+    assert torch.allclose(std, torch.full_like(std, STAGE_PPO[2][1]))
+    with pytest.raises(UserError):  # the folder now holds a run
+        run(TrainArgs(out=out, stage=2, embedding=RH2_VAE, iterations=1, num_envs=4, launch_pool=8, progress_bar=False, ppo=ppo))
+
+
+def test_cli_rejects_a_bad_stage(tmp_path, capsys):
+    assert main(["control", "train", "--out", str(tmp_path / "x"), "--stage", "5"]) == 2
+    assert "stage" in capsys.readouterr().err
