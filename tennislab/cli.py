@@ -56,6 +56,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "sim": ("tennislab.sim.bench:run", "batched simulation: policy samples/s at 30 Hz beside the raw mujoco.rollout bound"),
         "sim-stability": ("tennislab.sim.bench:stability", "random PD targets over many 10 s episodes; count unstable worlds"),
         "imitate": ("tennislab.imitation.bench:run", "imitation PPO: end-to-end training samples/s beside the sim-only figure of the same run"),
+        "control": ("tennislab.control.bench:run", "tennis task: kinematic pre-training world vs physics world, samples/s"),
         "embed": ("tennislab.embedding.bench:run", "motion VAE decoding: frames/s for 4,096 characters at once"),
         "calibrate": ("tennislab.video.camera_bench:run", "court camera: full search vs tracking step vs whole clip, s/frame"),
     }),

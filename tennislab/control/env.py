@@ -130,7 +130,7 @@ class TaskConfig:
 
 def stage_task(stage: int, **overrides) -> TaskConfig:
     """The paper's curriculum stage `stage` (7.3): 120 Hz then 360 Hz contact."""
-    return TaskConfig(stage=stage, physics_hz=120 if stage == 1 else 360, **overrides)
+    return TaskConfig(**{"stage": stage, "physics_hz": 120 if stage == 1 else 360, **overrides})
 
 
 def observation_size(forecast_frames: int) -> int:

@@ -6,7 +6,7 @@ from tennislab.control.policy import Controller
 from tennislab.control.train import STAGE_PPO, TrainArgs, run
 from tennislab.errors import UserError
 from tennislab.rl.ppo import PPOConfig, read_checkpoint
-from tests.control.conftest import RH2_VAE
+from tests.conftest import RH2_VAE
 
 
 def test_checkpoint_loads_as_a_controller(tiny_checkpoint, embedding):

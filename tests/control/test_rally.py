@@ -1,0 +1,38 @@
+import numpy as np
+import pytest
+
+from tennislab.cli import main
+from tennislab.control.policy import Controller
+from tennislab.control.rally import Rally, RallyConfig, to_court, to_player
+from tennislab.eval.record import MatchRecord
+
+
+def test_player_frames_are_a_half_turn_and_their_own_inverse():
+    v = np.array([[1.0, -12.0, 1.5], [-2.0, 3.0, 0.5]])
+    assert np.allclose(to_player(v, 1), [[-1.0, 12.0, 1.5], [2.0, -3.0, 0.5]])
+    assert np.allclose(to_court(to_player(v, 1), 1), v) and np.allclose(to_player(v, -1), v)
+    sides = np.array([-1, 1])
+    assert np.allclose(to_player(v, sides), [v[0], [2.0, -3.0, 0.5]])
+
+
+def test_rallies_run_and_record_both_players(tiny_checkpoint):
+    c = Controller.load(tiny_checkpoint)
+    rally = Rally(c, c, RallyConfig(rallies=3, max_seconds=3.0, physics_hz=120))
+    shots = rally.play(progress=False)
+    assert len(shots) >= 3 and set(shots["session"]) <= {0, 1, 2}
+    assert (shots["hitter"][shots["launch_frame"] == shots["launch_frame"].min()] == 0).all(), "the feed goes to the near player"
+    record = rally.record(1, shots)
+    assert record.kind == "rally" and [p.side for p in record.players] == [-1, 1]
+    assert (record.root_pos[0, :, 1] < 0).all() and (record.root_pos[1, :, 1] > 0).all(), "each player in its half"
+    assert record.num_frames == rally.frame
+
+
+def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
+    out = tmp_path / "rally"
+    code = main(["rally", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--rallies", "2", "--max-seconds", "2",
+                 "--out", str(out), "--width", "160", "--height", "90"])
+    assert code == 0
+    assert "rallies" in capsys.readouterr().out
+    for name in ("rally.mp4", "rally_000.npz", "shots.npz", "summary.json", "report.md", "config.json"):
+        assert (out / name).is_file(), name
+    assert main(["rally", "--near", "nobody"]) == 2
