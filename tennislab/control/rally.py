@@ -52,7 +52,9 @@ class RallyConfig:
     max_shots: int = 40
     """a rally still going after this many returns is stopped (counted as unfinished)"""
     max_seconds: float = 60.0
-    physics_hz: int = 360
+    physics_hz: int = 120
+    """ball substep rate: the racket test is swept (continuous) at any rate, and 120 Hz RK4 flies a
+    groundstroke within 1e-9 m of 1 kHz (tennislab.sim.world.ball_flight)"""
     first_launch_s: float = 0.5
     surface: str = "hard"
     seed: int = 0

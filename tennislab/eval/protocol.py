@@ -13,7 +13,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import Optional
+from typing import Literal
 
 import numpy as np
 import torch
@@ -40,6 +40,10 @@ class EvalArgs:
     batch: int = 256
     """sessions simulated at once"""
     seed: int = 2023
+    world: Literal["kinematic", "physics"] = "kinematic"
+    """kinematic: the MVAE pose plays; physics: the low-level policy tracks it in MuJoCo"""
+    tracker: Path = Path("models/imitation/policy.pt")
+    """the low-level policy of the physics world"""
     records: int = 1
     """sessions kept as match records (session_<i>.npz), for renders and the viewer"""
     video: bool = False
@@ -60,24 +64,27 @@ def session_frames(controller: Controller, balls: int) -> int:
     return int(math.ceil(seconds * controller.embedding.fps))
 
 
-def protocol_task(controller: Controller, num_envs: int, balls: int, seed: int):
+def protocol_task(controller: Controller, num_envs: int, balls: int, seed: int, world: str = "kinematic",
+                  tracker: Path = Path("models/imitation/policy.pt")):
     """The training task turned into evaluation sessions: stage 3 targets, 15 balls, the player in a
     ready pose where it stood in the MVAE's data (behind the centre of the baseline)."""
     return dataclasses.replace(
         controller.task, stage=3, num_envs=num_envs, max_balls=balls, episode_frames=session_frames(controller, balls),
         start_x=(0.0, 0.0), start_y=(0.0, 0.0), stagger_episodes=False, terminate_on_fall=False, seed=seed,
+        world=world, tracker=str(tracker),
     )
 
 
 def run_sessions(controller: Controller, sessions: int, balls: int = 15, batch: int = 256, seed: int = 2023,
-                 keep: int = 1, progress: bool = True) -> tuple[ShotTable, list[MatchRecord]]:
+                 keep: int = 1, progress: bool = True, world: str = "kinematic",
+                 tracker: Path = Path("models/imitation/policy.pt")) -> tuple[ShotTable, list[MatchRecord]]:
     """Play `sessions` protocol sessions; the shot table of all and the first `keep` as records."""
     tables, records = [], []
     bar = tqdm(total=sessions, desc="sessions", unit="session", disable=not progress, dynamic_ncols=True)
     done = 0
     while done < sessions:
         n = min(batch, sessions - done)
-        env = TennisEnv(controller.embedding, protocol_task(controller, n, balls, seed + done))
+        env = TennisEnv(controller.embedding, protocol_task(controller, n, balls, seed + done, world, tracker))
         kept = min(keep - len(records), n)
         if kept > 0:
             env.start_recording()
@@ -113,9 +120,12 @@ def run(args: EvalArgs) -> dict:
 
     torch.set_num_threads(args.torch_threads)
     controller = Controller.load(args.checkpoint)
-    shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records)
+    if args.world == "physics" and not args.tracker.is_file():
+        raise UserError(f"the physics world needs a low-level policy: {args.tracker} not found")
+    shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records,
+                                  world=args.world, tracker=args.tracker)
     metrics = {
-        "checkpoint": str(args.checkpoint), "style": controller.style, "world": "kinematic",
+        "checkpoint": str(args.checkpoint), "style": controller.style, "world": args.world,
         "sessions": summarize_sessions(shots),
         **({"motion": motion_quality(records)} if records else {}),
     }
