@@ -8,10 +8,8 @@ camera to out/rally/rally.mp4 and prints the rally summary (lengths, who missed,
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
-from typing import Optional
 
 import torch
 

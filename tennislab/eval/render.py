@@ -20,12 +20,11 @@ import tyro
 from tennislab.config import write_resolved_config
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord
-from tennislab.viz.cameras import CAMERA_PRESETS, Camera
+from tennislab.viz.cameras import CAMERA_PRESETS, Camera, follow_cameras
 
 HIDDEN_BALL = (0.0, 0.0, -1.0)
 """under the court's centre: the opaque ground hides it from every camera above the court"""
 FOLLOW = "follow"
-FOLLOW_SMOOTHING_S = 0.5
 
 
 def record_qpos(record: MatchRecord, model: mujoco.MjModel, layouts) -> np.ndarray:
@@ -60,16 +59,6 @@ def record_states(record: MatchRecord, model: mujoco.MjModel, layouts):
     mocap[:, model.body_mocapid[mocap_bodies]] = model.body_pos[mocap_bodies]
     mocap[:, model.body(BALL_MARKER).mocapid[0]] = ball
     return FrameStates(qpos=record_qpos(record, model, layouts), mocap_pos=mocap, trail=ball)
-
-
-def follow_cameras(root_xy: np.ndarray, fps: float) -> list[Camera]:
-    """One camera per frame behind the near player, tracking its pelvis over the ground smoothed
-    over half a second so that the view does not shake."""
-    from tennislab.motion.filters import moving_average
-    from tennislab.viz.cameras import near_player_camera, track
-
-    xy = moving_average(root_xy, int(round(FOLLOW_SMOOTHING_S * fps)))
-    return track(near_player_camera(tuple(xy[0])), np.concatenate([xy, np.ones((len(xy), 1))], axis=1))
 
 
 def record_cameras(record: MatchRecord, camera: str) -> Camera | list[Camera]:

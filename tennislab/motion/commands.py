@@ -15,7 +15,6 @@ from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import BodyShape
 from tennislab.motion.clip import MotionClip, load_clip
 from tennislab.motion.dataset import MANIFEST_NAME, load_dataset, write_dataset
-from tennislab.motion.filters import moving_average
 from tennislab.motion.retarget import DEFAULT_START_XY
 
 
@@ -171,7 +170,7 @@ def render(args: RenderArgs) -> None:
     """The humanoid playing a clip kinematically on the court, as an MP4."""
     from tennislab.humanoid.builder import HumanoidConfig
     from tennislab.sim.world import build_world
-    from tennislab.viz.cameras import camera_preset, near_player_camera, track
+    from tennislab.viz.cameras import camera_preset, follow_cameras
     from tennislab.viz.render import FrameStates, RenderConfig, render_video
 
     if args.clip.is_dir() or args.clip.name == MANIFEST_NAME:
@@ -194,10 +193,7 @@ def render(args: RenderArgs) -> None:
     model, layouts = build_world([player])
     states = FrameStates(qpos=clip_qpos(clip, model, layouts[0]), mocap_pos=_ball_positions(clip, before=4, after=2))
     if args.camera == "follow":
-        # Follow the pelvis over the ground, smoothed over half a second so the view does not shake.
-        xy = moving_average(clip.root_pos[:, :2], int(round(0.5 * clip.fps)))
-        target = np.concatenate([xy, np.full((len(xy), 1), 1.0)], axis=1)
-        cameras = track(near_player_camera(tuple(xy[0])), target)
+        cameras = follow_cameras(clip.root_pos[:, :2], clip.fps)
     else:
         cameras = camera_preset(args.camera)
     render_video(model, states, cameras, args.out, config)

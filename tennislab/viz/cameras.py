@@ -181,3 +181,15 @@ def projection_matrix(camera: Camera, width: int, height: int) -> np.ndarray:
     rotation = camera.rotation()
     translation = -rotation @ np.asarray(camera.position, dtype=float)
     return intrinsics(camera, width, height) @ np.hstack([rotation, translation[:, None]])
+
+
+FOLLOW_SMOOTHING_S = 0.5
+
+
+def follow_cameras(root_xy: np.ndarray, fps: float) -> list[Camera]:
+    """One camera per frame behind the near player, tracking its pelvis over the ground smoothed
+    over half a second so that the view does not shake."""
+    from tennislab.motion.filters import moving_average
+
+    xy = moving_average(root_xy, int(round(FOLLOW_SMOOTHING_S * fps)))
+    return track(near_player_camera(tuple(xy[0])), np.concatenate([xy, np.ones((len(xy), 1))], axis=1))

@@ -1,10 +1,8 @@
 import numpy as np
-import pytest
 
 from tennislab.cli import main
 from tennislab.control.policy import Controller
 from tennislab.control.rally import Rally, RallyConfig, to_court, to_player
-from tennislab.eval.record import MatchRecord
 
 
 def test_player_frames_are_a_half_turn_and_their_own_inverse():
