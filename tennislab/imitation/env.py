@@ -100,6 +100,8 @@ POLICY_ENV_FIELDS = (
 
 def trained_env_config(meta: dict) -> ImitationEnvConfig:
     """The POLICY_ENV_FIELDS a checkpoint's meta records (defaults for the rest)."""
+    if "env" in meta and "residual_force_unit_mg" not in meta["env"]:
+        raise UserError("this policy was trained by an older tennislab (31.85 N residual units, another observation): retrain it")
     return ImitationEnvConfig(**{k: v for k, v in meta.get("env", {}).items() if k in POLICY_ENV_FIELDS})
 
 

@@ -128,3 +128,12 @@ def test_bad_inputs_are_one_line_errors(trained):
         LowLevelTracker.load(path, humanoid, env.layout, control_hz=60.0)
     with pytest.raises(UserError):
         LowLevelTracker.load(path, HumanoidConfig(shape=env.bank.shape, residual_root_force=False), env.layout)
+
+
+def test_policies_of_the_older_task_are_refused(tmp_path, trained):
+    env, path = trained
+    state = torch.load(path, weights_only=False)
+    del state["meta"]["env"]["residual_force_unit_mg"]
+    torch.save(state, tmp_path / "old.pt")
+    with pytest.raises(UserError, match="older"):
+        LowLevelTracker.load(tmp_path / "old.pt", HumanoidConfig(shape=env.bank.shape), env.layout)
