@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from tennislab.control.balls import INCOMING, BallRound
+from tennislab.control.balls import IDLE, INCOMING, BallRound
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation
 from tennislab.control.policy import Controller
@@ -48,7 +48,10 @@ to_court = to_player
 @dataclasses.dataclass
 class RallyConfig:
     rallies: int = 32
-    """rallies played at once"""
+    """rallies played at once (one court each)"""
+    points: int = 1
+    """rallies played one after another on each court: when one ends and its ball is out of
+    play, the ball machine feeds the next (rally index = court * points + point)"""
     max_shots: int = 40
     """a rally still going after this many returns is stopped (counted as unfinished)"""
     max_seconds: float = 60.0
@@ -60,8 +63,8 @@ class RallyConfig:
     seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.rallies < 1 or self.max_shots < 1 or self.max_seconds <= 0:
-            raise UserError("rallies, max_shots and max_seconds must be positive")
+        if self.rallies < 1 or self.points < 1 or self.max_shots < 1 or self.max_seconds <= 0:
+            raise UserError("rallies, points, max_shots and max_seconds must be positive")
         if self.physics_hz % 30:
             raise UserError(f"physics_hz must be a multiple of 30, got {self.physics_hz}")
 
@@ -90,7 +93,9 @@ class Rally:
         task = near.task
         self.stride, self.frames = task.forecast_stride, task.forecast_frames
         self.forecast = RollingForecast(dataclasses.replace(self.flight, substep_hz=120.0), r, frames=(self.frames - 1) * self.stride + 1, rate_hz=self.fps)
-        self.feed = sample_launches(r, self.rng, dataclasses.replace(task.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1), self.flight)
+        self.feed = sample_launches(r * cfg.points, self.rng, dataclasses.replace(task.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1), self.flight)
+        self.point = np.full(r, -1)
+        """the point each court is playing (-1: before the first feed)"""
         self.receiver = np.zeros(r, int)
         self.target_own = np.zeros((2, r, 2))
         """each player's current target, in its own frame"""
@@ -138,19 +143,27 @@ class Rally:
         self._fly(before)
         self.frame += 1
         self.balls.frame += 1
-        if self.frame == round(cfg.first_launch_s * self.fps):
-            self._launch_feed()
+        first = self.frame == round(cfg.first_launch_s * self.fps)
+        next_point = self.over & (self.balls.state == IDLE) & (self.point + 1 < cfg.points)
+        if first or next_point.any():
+            self._launch_feed(np.ones(cfg.rallies, bool) if first else next_point)
         self.forecast.advance()
         self._judge()
         self._record()
 
-    def _launch_feed(self) -> None:
-        every = np.ones(self.cfg.rallies, bool)
-        self._draw_targets(0, every)
-        root = self.players[0].frame.root_pos[:, :2].double().numpy()
-        self.balls.launch(every, self.feed.pos, self.feed.vel, self.feed.spin, self.target_own[0], self.topspin[0], root,
-                          np.arange(self.cfg.rallies), hitter=0)
-        self.forecast.reset(every, self.balls.pos, self.balls.vel, self.balls.spin)
+    def _launch_feed(self, mask: np.ndarray) -> None:
+        """The ball machine starts the next point on the courts of `mask`, to the near player."""
+        self.point[mask] += 1
+        self.over[mask] = False
+        self.shots_played[mask] = 0
+        self.receiver[mask] = 0
+        self.balls.side[mask] = -1
+        self._draw_targets(0, mask)
+        rally = np.nonzero(mask)[0] * self.cfg.points + self.point[mask]
+        root = self.players[0].frame.root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].double().numpy()
+        self.balls.launch(mask, self.feed.pos[rally], self.feed.vel[rally], self.feed.spin[rally], self.target_own[0, mask],
+                          self.topspin[0, mask], root, rally, hitter=0)
+        self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _fly(self, before: list[CharacterFrame]) -> None:
         k = self.substeps
@@ -227,7 +240,7 @@ class Rally:
         while self.frame < limit:
             self.step()
             bar.update(1)
-            if settle is None and self.over.all():
+            if settle is None and self.over.all() and (self.point + 1 >= self.cfg.points).all():
                 settle = self.frame + int(self.fps)
             if settle is not None and self.frame >= settle:
                 break
@@ -235,16 +248,16 @@ class Rally:
         self.balls.finish(np.ones(self.cfg.rallies, bool))
         return self.balls.take_finished()
 
-    def record(self, rally: int, shots: ShotTable) -> MatchRecord:
-        """Rally `rally` as a two-player MatchRecord."""
+    def record(self, court: int, shots: ShotTable) -> MatchRecord:
+        """Court `court` (its `points` rallies, one after another) as a two-player MatchRecord."""
         h = self.history
         infos = []
         for c, p, side in zip(self.controllers, self.players, (-1, 1)):
             hc = p.humanoid
             infos.append(PlayerInfo(name=c.style, side=side, handedness=hc.handedness, backhand=hc.backhand, grip=hc.grip, shape=hc.shape))
         return MatchRecord(
-            fps=self.fps, players=infos, root_pos=np.stack(h["root"], 1)[:, :, rally], rotations=np.stack(h["rot"], 1)[:, :, rally],
-            phase=np.stack(h["phase"], 1)[:, :, rally], ball_pos=np.stack(h["ball"])[:, rally],
-            shots=shots.select(shots["session"] == rally), kind="rally", surface=self.cfg.surface,
+            fps=self.fps, players=infos, root_pos=np.stack(h["root"], 1)[:, :, court], rotations=np.stack(h["rot"], 1)[:, :, court],
+            phase=np.stack(h["phase"], 1)[:, :, court], ball_pos=np.stack(h["ball"])[:, court],
+            shots=shots.select(shots["session"] // self.cfg.points == court), kind="rally", surface=self.cfg.surface,
             meta={"near": str(self.controllers[0].path), "far": str(self.controllers[1].path)},
         )

@@ -1,8 +1,9 @@
 """`tennislab rally`: two shipped controllers play rallies; the main job.
 
 With no arguments it plays rallies between the shipped right-handed one-handed (near) and
-left-handed two-handed (far) players on a hard court, renders the first one from the broadcast
-camera to out/rally/rally.mp4 and prints the rally summary (lengths, who missed, how).
+left-handed two-handed (far) players on a hard court, 8 courts at once with 4 rallies each (the
+ball machine feeds each rally's first ball to the near player), renders court 0's rallies from the
+broadcast camera to out/rally/rally.mp4 and prints the rally summary (lengths, who missed, how).
 """
 
 from __future__ import annotations
@@ -27,11 +28,14 @@ class RallyArgs:
     far: str = "lh2"
     """far player: a shipped style or a controller checkpoint path"""
     out: Path = Path("out/rally")
-    """rally.mp4, rally_000.npz (match record), shots.npz, summary.json, report.md, config.json"""
-    rallies: int = 16
-    """rallies played at once for the statistics; the first is rendered"""
+    """rally.mp4 and rally_000.npz (court 0's rallies), shots.npz (every rally), summary.json, report.md, config.json"""
+    courts: int = 8
+    """courts played at once"""
+    points: int = 4
+    """rallies per court, one after another (the ball machine feeds the next when one ends);
+    court 0's are rendered"""
     max_shots: int = 40
-    max_seconds: float = 30.0
+    max_seconds: float = 40.0
     surface: str = "hard"
     seed: int = 0
     camera: str = "broadcast"
@@ -57,7 +61,7 @@ def run(args: RallyArgs) -> dict:
     torch.set_num_threads(args.torch_threads)
     started = time.perf_counter()
     near, far = _controller(args.near), _controller(args.far)
-    rally = Rally(near, far, RallyConfig(rallies=args.rallies, max_shots=args.max_shots, max_seconds=args.max_seconds,
+    rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed))
     shots = rally.play()
     record = rally.record(0, shots)
@@ -86,6 +90,6 @@ def _describe(summary: dict, first: "object", out: Path) -> str:
         if key in r.get("length", {}):
             lines.append(f"  rally length {key}: {r['length'][key]}")
     hits = int(first["hit"].sum())
-    lines.append(f"  rendered rally: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
+    lines.append(f"  rendered court: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
     lines.append(f"  wrote {out}/ in {summary['wall_s']} s")
     return "\n".join(lines)

@@ -15,9 +15,12 @@ def test_player_frames_are_a_half_turn_and_their_own_inverse():
 
 def test_rallies_run_and_record_both_players(tiny_checkpoint):
     c = Controller.load(tiny_checkpoint)
-    rally = Rally(c, c, RallyConfig(rallies=3, max_seconds=3.0, physics_hz=120))
+    rally = Rally(c, c, RallyConfig(rallies=3, points=2, max_seconds=8.0))
     shots = rally.play(progress=False)
-    assert len(shots) >= 3 and set(shots["session"]) <= {0, 1, 2}
+    assert len(shots) >= 3 and set(shots["session"]) <= set(range(6))
+    # An untrained player misses the feed: each court's rally ends and the machine feeds the next.
+    assert (rally.point == 1).all() and rally.over.all()
+    assert set(shots["session"]) == set(range(6)), "two rallies on each of three courts"
     assert (shots["hitter"][shots["launch_frame"] == shots["launch_frame"].min()] == 0).all(), "the feed goes to the near player"
     record = rally.record(1, shots)
     assert record.kind == "rally" and [p.side for p in record.players] == [-1, 1]
@@ -27,7 +30,7 @@ def test_rallies_run_and_record_both_players(tiny_checkpoint):
 
 def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
     out = tmp_path / "rally"
-    code = main(["rally", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--rallies", "2", "--max-seconds", "2",
+    code = main(["rally", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--courts", "2", "--points", "2", "--max-seconds", "4",
                  "--out", str(out), "--width", "160", "--height", "90"])
     assert code == 0
     assert "rallies" in capsys.readouterr().out
