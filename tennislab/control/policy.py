@@ -45,8 +45,9 @@ class Controller:
         if meta.get("task") != "tennis":
             raise UserError(f"{path} is not a high-level tennis controller (its task is {meta.get('task')!r})")
         embedding_file = Path(meta["embedding"])
-        if not embedding_file.is_file():  # a shipped policy names its VAE relative to the repository
-            embedding_file = Path("models/embedding") / meta["style"] / "mvae.pt"
+        if not embedding_file.is_file():
+            # A shipped policy (models/control/STYLE/policy.pt) sits beside models/embedding/STYLE/.
+            embedding_file = path.resolve().parents[2] / "embedding" / meta["style"] / "mvae.pt"
         return cls(actor=actor, embedding=MotionEmbedding.load(embedding_file), task=from_dict(TaskConfig, meta["env"]),
                    meta=meta, path=path)
 

@@ -6,7 +6,7 @@ from tennislab.control.policy import Controller
 from tennislab.control.train import STAGE_PPO, TrainArgs, run
 from tennislab.errors import UserError
 from tennislab.rl.ppo import PPOConfig, read_checkpoint
-from tests.conftest import RH2_VAE
+from tests.conftest import REPO, RH2_VAE
 
 
 def test_checkpoint_loads_as_a_controller(tiny_checkpoint, embedding):
@@ -32,3 +32,20 @@ def test_next_stage_starts_from_the_previous_weights_with_its_own_noise(tiny_che
 def test_cli_rejects_a_bad_stage(tmp_path, capsys):
     assert main(["control", "train", "--out", str(tmp_path / "x"), "--stage", "5"]) == 2
     assert "stage" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("style", ["rh1", "rh2", "lh2"])
+def test_shipped_controllers_load_and_act(style):
+    """The main job plays these: each must load with its own MVAE and give finite actions."""
+    import json
+
+    from tennislab.control.env import observation_size
+    from tennislab.control.policy import shipped_policy
+
+    path = REPO / shipped_policy(style)
+    controller = Controller.load(path)
+    assert controller.style == style and controller.task.stage == 3
+    actions = controller.act(torch.zeros(2, observation_size(controller.task.forecast_frames)))
+    assert torch.isfinite(actions).all()
+    manifest = json.loads((path.parent / "manifest.json").read_text())
+    assert manifest["samples_total"] > 0 and "kinematic" in manifest["metrics"]
