@@ -23,7 +23,7 @@ Leaf = tuple[str, str]
 Group = tuple[str, dict[str, Leaf]]
 COMMANDS: dict[str, Union[Leaf, Group]] = {
     "version": ("tennislab.cli:version", "print the tennislab version and its key dependencies"),
-    "demo": ("tennislab.demo:run", "the main job for now: incoming balls over the court, rendered to MP4, landings printed"),
+    "demo": ("tennislab.demo:run", "the ball machine alone: incoming balls over the court, rendered to MP4, landings printed"),
     "calibrate": ("tennislab.video.camera_track:run", "broadcast video -> per-frame court camera (camera.json), replays and cut-aways as null"),
     "annotate": ("tennislab.video.annotate:run", "broadcast video -> camera, near-player track, 2D/3D pose, root trajectory, motion dataset"),
     "humanoid": ("tennislab.humanoid.export:run", "write one player's generated MJCF (body shape, hand, grip, racket) for inspection"),
@@ -46,7 +46,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "train": ("tennislab.imitation.train:run", "PPO-train the physics tracker (stage pretrain on mocap, finetune on tennis); resumable"),
         "correct": ("tennislab.imitation.correct:run", "run a policy on every clip of a dataset; write the simulated motion (source=corrected)"),
     }),
-    "rally": ("tennislab.eval.rally:run", "the main job: two shipped controllers play rallies; MP4 of the first, rally summary printed"),
+    "rally": ("tennislab.eval.rally:run", "the main job: two shipped controllers play rallies; MP4 of court 0's rallies, rally summary printed"),
     "eval": ("tennislab.eval.protocol:run", "the paper's protocol: sessions of 15 random balls; hit rate, bounce-in, bounce error quantiles, motion quality, plots"),
     "control": ("high-level tennis controller: train", {
         "train": ("tennislab.control.train:run", "PPO-train the high-level policy over MVAE latents + wrist corrections, curriculum stage 1-3; resumable"),

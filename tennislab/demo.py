@@ -1,4 +1,4 @@
-"""`tennislab demo`: a short look at what exists end to end, until the rally controllers ship.
+"""`tennislab demo`: the ball machine alone, with a player waiting in its ready stance.
 
 Launches incoming balls from the paper's distribution toward a player waiting in the ready stance
 behind the near baseline, flies them with eq. 10 (drag, Magnus) and the bounce model, renders the broadcast view to
