@@ -1,8 +1,11 @@
 import numpy as np
+import torch
 
 from tennislab.cli import main
+from tennislab.control.balls import INCOMING
 from tennislab.control.policy import Controller
 from tennislab.control.rally import Rally, RallyConfig, to_court, to_player
+from tennislab.kinematics.rotations import quat_apply
 
 
 def test_player_frames_are_a_half_turn_and_their_own_inverse():
@@ -37,3 +40,26 @@ def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
     for name in ("rally.mp4", "rally_000.npz", "shots.npz", "summary.json", "report.md", "config.json"):
         assert (out / name).is_file(), name
     assert main(["rally", "--near", "nobody"]) == 2
+
+
+def test_a_return_is_handed_to_the_other_player_with_a_target_in_the_hitters_opponent_half(tiny_checkpoint):
+    c = Controller.load(tiny_checkpoint)
+    rally = Rally(c, c, RallyConfig(rallies=1, max_seconds=6.0))
+    while rally.point[0] < 0:
+        rally.step()
+    # Put the fed ball just in front of the near player's racket face, flying into it.
+    head = rally.players[0].frame.racket_centre[0].double().numpy()
+    normal = quat_apply(rally.players[0].frame.racket_quat[0:1], torch.tensor([[0.0, 0.0, 1.0]]))[0].double().numpy()
+    side = 1.0 if normal[1] > 0 else -1.0
+    rally.balls.pos[0] = head + side * 0.3 * normal
+    rally.balls.vel[0] = -side * 20.0 * normal
+    rally.balls.spin[0] = 0.0
+    for _ in range(3):
+        rally.step()
+        if rally.receiver[0] == 1:
+            break
+    assert rally.receiver[0] == 1 and rally.balls.side[0] == 1 and rally.shots_played[0] == 1
+    assert rally.balls.pending["hit"][0] and rally.balls.pending["hitter"][0] == 0
+    assert rally.balls.shots["hitter"][0] == 1 and rally.balls.state[0] == INCOMING
+    assert rally.balls.shots["target"][0, 1] < 0, "the far player aims at the near half"
+    assert rally.target_own[1, 0, 1] > 0, "which, in its own frame, is the half in front of it"
