@@ -36,7 +36,7 @@ from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
 from tennislab.kinematics.rotations import quat_apply, quat_slerp
-from tennislab.physics.launcher import LaunchConfig, sample_launches
+from tennislab.physics.launcher import Launch, LaunchConfig, sample_launches
 from tennislab.physics.racket import RacketHead
 from tennislab.sim.world import ball_flight
 
@@ -163,9 +163,7 @@ class TennisEnv:
         head = RacketHead(radius_m=humanoid.racket.head_radius_m, thickness_m=humanoid.racket.head_thickness_m)
         self.balls = BallRound(n, self.flight, head, cfg.rules)
         launch_cfg = dataclasses.replace(cfg.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1)
-        self.pool = sample_launches(cfg.launch_pool, self.rng, launch_cfg, self.flight)
-        self.pool_track = launch_tracks(self.pool, self.flight, self.fps, cfg.rules.max_incoming_s, self.substeps)
-        self.hit_frame, self.hit_xy = hitting_points(self.pool_track, self.pool.bounce_time * self.fps, cfg.hitting_height_m)
+        self.set_pool(sample_launches(cfg.launch_pool, self.rng, launch_cfg, self.flight))
         self.pick = np.zeros(n, int)
         """the pool ball now incoming, per environment (its forecast is a lookup)"""
         self.episode_length_buf = torch.zeros(n, dtype=torch.long)
@@ -184,6 +182,12 @@ class TennisEnv:
             # Spread the first episodes' ends so that the batch does not see every ball at once.
             self.episode_length_buf[:] = torch.randint(cfg.episode_frames, (n,), generator=self.torch_rng)
 
+    def set_pool(self, pool: Launch) -> None:
+        """The incoming balls launches pick from, with their forecast tracks and hitting points."""
+        self.pool = pool
+        self.pool_track = launch_tracks(pool, self.flight, self.fps, self.cfg.rules.max_incoming_s, self.substeps)
+        self.hit_frame, self.hit_xy = hitting_points(self.pool_track, pool.bounce_time * self.fps, self.cfg.hitting_height_m)
+
     @property
     def player_frame(self) -> CharacterFrame:
         """What plays: the simulated body in the physics world, the kinematic character otherwise."""
@@ -192,42 +196,56 @@ class TennisEnv:
     # -- episodes ---------------------------------------------------------------------------------
 
     def _reset(self, mask: np.ndarray) -> None:
-        cfg = self.cfg
         envs = np.nonzero(mask)[0]
         k = len(envs)
         if not k:
             return
-        start = self.embedding.start_poses[torch.randint(len(self.embedding.start_poses), (k,), generator=self.torch_rng)].clone()
-        start[:, 0] += torch.as_tensor(self.rng.uniform(*cfg.start_x, k), dtype=torch.float32)
-        start[:, 1] += torch.as_tensor(self.rng.uniform(*cfg.start_y, k), dtype=torch.float32)
-        self.character.reset(torch.as_tensor(envs), start)
+        self.character.reset(torch.as_tensor(envs), self._start_features(envs))
         if self.body is not None:
             self.body.reset(mask)
         self.prev_racket[envs] = self.player_frame.racket_centre[envs]
         self.balls.clear(mask)
         self.balls.frame[mask] = 0
         self.episode_length_buf[torch.as_tensor(envs)] = 0
-        self.next_launch[mask] = np.round(self.rng.uniform(*cfg.first_launch_s, k) * self.fps).astype(int)
         self.balls_launched[mask] = 0
+        self.next_launch[mask] = self._first_launch(envs)
         self.session[mask] = self.sessions_started + np.arange(k)
         self.sessions_started += k
 
-    def _launch(self, mask: np.ndarray) -> None:
-        cfg = self.cfg
-        k = int(mask.sum())
+    def _start_features(self, envs: np.ndarray) -> torch.Tensor:
+        """(len(envs), 288) start poses: ready poses of the MVAE, moved by start_x / start_y."""
+        cfg, k = self.cfg, len(envs)
+        start = self.embedding.start_poses[torch.randint(len(self.embedding.start_poses), (k,), generator=self.torch_rng)].clone()
+        start[:, 0] += torch.as_tensor(self.rng.uniform(*cfg.start_x, k), dtype=torch.float32)
+        start[:, 1] += torch.as_tensor(self.rng.uniform(*cfg.start_y, k), dtype=torch.float32)
+        return start
+
+    def _first_launch(self, envs: np.ndarray) -> np.ndarray:
+        """Frame of each new episode's first launch."""
+        return np.round(self.rng.uniform(*self.cfg.first_launch_s, len(envs)) * self.fps).astype(int)
+
+    def _next_balls(self, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """For the launches now in `envs`: (pool ball, target bounce (k, 2), wanted topspin, frame
+        of the launch after it), drawn from the task's distributions."""
+        cfg, k = self.cfg, len(envs)
         pick = self.rng.integers(len(self.pool.pos), size=k)
         if cfg.stage == 3:
             target = np.stack([self.rng.uniform(*cfg.target_x, k), self.rng.uniform(*cfg.target_y, k)], 1)
         else:
             target = np.asarray(FIXED_TARGETS)[self.rng.integers(len(FIXED_TARGETS), size=k)]
         topspin = self.rng.random(k) < cfg.topspin_target_fraction
+        interval = self.rng.uniform(*cfg.launch.interval_s, k)
+        return pick, target, topspin, self.balls.frame[envs] + np.round(interval * self.fps).astype(int)
+
+    def _launch(self, mask: np.ndarray) -> None:
+        envs = np.nonzero(mask)[0]
+        pick, target, topspin, following = self._next_balls(envs)
         self.target[mask], self.target_topspin[mask] = target, topspin
-        root_xy = self.player_frame.root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].numpy().astype(float)
+        root_xy = self.player_frame.root_pos[torch.as_tensor(envs), :2].numpy().astype(float)
         self.balls.launch(mask, self.pool.pos[pick], self.pool.vel[pick], self.pool.spin[pick], target, topspin, root_xy, self.session[mask])
         self.pick[mask] = pick
         self.balls_launched[mask] += 1
-        interval = self.rng.uniform(*cfg.launch.interval_s, k)
-        self.next_launch[mask] = self.balls.frame[mask] + np.round(interval * self.fps).astype(int)
+        self.next_launch[mask] = following
 
     # -- stepping ---------------------------------------------------------------------------------
 

@@ -37,6 +37,14 @@ class ModelConfig:
     """decode the next pose as the previous pose plus a predicted change, instead of the pose
     itself. Off by default: with it, our short CPU runs fitted better but their rollouts diverged
     (errors integrate); predicting the global pose itself keeps rollouts on the court."""
+    plane_invariant: bool = True
+    """the networks never see where on the court the player stands: the root's x and y are taken
+    relative to the previous frame's (the decoder predicts the step, added back to the previous
+    position). Beyond the paper, whose features are global: with a few minutes of training data a
+    globally conditioned MVAE ties each motion to where it stood in the data and cannot carry the
+    player to a ball elsewhere (measured: the best latents a per-frame optimiser finds leave the
+    root of a held-out rally 0.58 m from its data on average). Checkpoints without this field
+    were trained globally and load with it off."""
 
     def validate(self) -> None:
         for name in ("latent_dim", "encoder_hidden", "num_experts", "expert_hidden", "gate_hidden"):
@@ -80,13 +88,26 @@ class MotionVAE(nn.Module):
             [ExpertLayer(k, z + POSE_DIM, e), ExpertLayer(k, z + e, e), ExpertLayer(k, z + e, POSE_DIM + PHASE_DIM)]
         )
 
+    def _planar(self, condition: Tensor) -> tuple[Tensor, Tensor]:
+        """(the condition the networks see, the root xy it was moved by): with plane_invariant,
+        the condition's root stands at x = y = 0 (in normalised units; both frames share one
+        normaliser, so a shift is the same number for the pose and its condition)."""
+        shift = torch.zeros_like(condition[..., :2])
+        if self.config.plane_invariant:
+            shift = condition[..., :2]
+            condition = torch.cat([torch.zeros_like(shift), condition[..., 2:]], dim=-1)
+        return condition, shift
+
     def encode(self, pose: Tensor, condition: Tensor) -> tuple[Tensor, Tensor]:
         """Mean and log-variance of q(z | pose, previous pose), both (..., latent_dim)."""
+        condition, shift = self._planar(condition)
+        pose = torch.cat([pose[..., :2] - shift, pose[..., 2:]], dim=-1)
         mu, logvar = self.encoder(torch.cat([pose, condition], dim=-1)).chunk(2, dim=-1)
         return mu, logvar.clamp(-20.0, 10.0)
 
     def decode(self, z: Tensor, condition: Tensor) -> Tensor:
         """(..., 288 + 2): the normalised next pose and (sin, cos) of its phase."""
+        condition, shift = self._planar(condition)
         gate = torch.softmax(self.gate(torch.cat([z, condition], dim=-1)), dim=-1)
         h = condition
         for i, layer in enumerate(self.experts):
@@ -95,7 +116,7 @@ class MotionVAE(nn.Module):
                 h = nn.functional.elu(h)
         if self.config.residual:
             h = torch.cat([condition + h[..., :POSE_DIM], h[..., POSE_DIM:]], dim=-1)
-        return h
+        return torch.cat([h[..., :2] + shift, h[..., 2:]], dim=-1)
 
     def forward(self, pose: Tensor, condition: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """Reconstruction through a sampled latent: (decoder output, mu, logvar)."""

@@ -1,4 +1,5 @@
-"""Quality checks of a motion VAE: long random-latent rollouts and the phase on held-out frames.
+"""Quality checks of a motion VAE: long random-latent rollouts, the phase on held-out frames, and
+how closely latents can make it follow held-out motion (its reach: what a controller can play).
 
 A usable embedding keeps a character on its half of the court, upright, inside the region its
 training data covers (no drift), finite, and no jerkier than the data it learned from
@@ -127,3 +128,18 @@ def phase_error(embedding: MotionEmbedding, clips: list[ClipFeatures]) -> dict[s
         return {"phase_frames": 0, "phase_error_mean_deg": float("nan"), "phase_error_median_deg": float("nan")}
     e = torch.cat(errors).double() * (180.0 / np.pi)
     return {"phase_frames": int(e.numel()), "phase_error_mean_deg": float(e.mean()), "phase_error_median_deg": float(e.median())}
+
+
+def latent_reach(embedding: MotionEmbedding, clips: list[ClipFeatures], frames: int = 150, iterations: int = 12) -> dict[str, float]:
+    """How closely the best latents (tennislab.embedding.inversion.fit_latents, closed loop) make
+    the MVAE follow the first `frames` frames of held-out clips: root and joint errors in metres."""
+    from tennislab.embedding.inversion import fit_latents
+
+    usable = [c for c in clips if int(c.valid.sum()) > frames]
+    if not usable:
+        return {"clips": 0, "frames": 0, "root_error_mean_m": float("nan"), "root_error_p95_m": float("nan"),
+                "joint_error_mean_m": float("nan")}
+    target = torch.stack([c.features[c.valid][: frames + 1] for c in usable])
+    fit = fit_latents(embedding, target, iterations=iterations)
+    return {"clips": len(usable), "frames": frames, "root_error_mean_m": float(fit.root_error_m.mean()),
+            "root_error_p95_m": float(fit.root_error_m.quantile(0.95)), "joint_error_mean_m": float(fit.joint_error_m.mean())}

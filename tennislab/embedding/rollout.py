@@ -67,7 +67,7 @@ class MotionEmbedding:
     def from_checkpoint(cls, data: dict[str, Any]) -> "MotionEmbedding":
         if data.get("format") != CHECKPOINT_FORMAT or data.get("version") != CHECKPOINT_VERSION:
             raise UserError(f"not a motion VAE checkpoint of version {CHECKPOINT_VERSION} (format {data.get('format')!r}, version {data.get('version')!r})")
-        model = MotionVAE(ModelConfig(**data["model_config"]))
+        model = MotionVAE(ModelConfig(**{"plane_invariant": False, **data["model_config"]}))
         model.load_state_dict(data["state_dict"])
         model.eval()
         return cls(

@@ -29,7 +29,7 @@ from tennislab.config import RESOLVED_CONFIG_NAME, to_dict, write_resolved_confi
 from tennislab.embedding.data import MotionData, Windows, load_motion_data
 from tennislab.embedding.features import POSE_DIM, Normalizer, feature_positions
 from tennislab.embedding.model import ModelConfig, MotionVAE, kl_divergence
-from tennislab.embedding.quality import angle_error, phase_error, rollout_quality, upright_mask
+from tennislab.embedding.quality import angle_error, latent_reach, phase_error, rollout_quality, upright_mask
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.io import atomic_path, write_json
@@ -259,19 +259,22 @@ def train(cfg: TrainConfig) -> MotionEmbedding:
     bar.close()
     checkpoint(cfg.steps)
     model.eval()
-    measure(embedding, cfg.out, cfg.quality_seconds, cfg.seed)
+    measure(embedding, cfg.out, cfg.quality_seconds, cfg.seed, data.held_out)
     write_json(cfg.out.parent / MANIFEST_NAME, manifest(cfg.out, sys.argv))
     return embedding
 
 
-def measure(embedding: MotionEmbedding, out: Path, quality_seconds: float, seed: int) -> dict:
-    """Final metrics into the checkpoint: held-out phase error (last evaluation) and random-latent
-    rollouts, with correlated latents (the default for sampling) and independent ones."""
+def measure(embedding: MotionEmbedding, out: Path, quality_seconds: float, seed: int, held_out: list | None = None) -> dict:
+    """Final metrics into the checkpoint: held-out phase error (last evaluation), random-latent
+    rollouts, with correlated latents (the default for sampling) and independent ones, and the
+    latent reach on held-out clips."""
     embedding.model.eval()
     metrics = {"steps": embedding.info["steps"], "train_seconds": embedding.info["train_seconds"], **embedding.info["history"][-1]}
     if quality_seconds > 0:
         metrics["rollout"] = dataclasses.asdict(rollout_quality(embedding, quality_seconds, seed=seed))
         metrics["rollout_independent_latents"] = dataclasses.asdict(rollout_quality(embedding, quality_seconds, seed=seed, correlation=0.0))
+    if held_out:
+        metrics["latent_reach"] = latent_reach(embedding, held_out)
     embedding.info["metrics"] = metrics
     save_checkpoint(out, embedding.to_checkpoint())
     return metrics

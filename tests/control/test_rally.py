@@ -51,8 +51,9 @@ def test_a_return_is_handed_to_the_other_player_with_a_target_in_the_hitters_opp
     head = rally.players[0].frame.racket_centre[0].double().numpy()
     normal = quat_apply(rally.players[0].frame.racket_quat[0:1], torch.tensor([[0.0, 0.0, 1.0]]))[0].double().numpy()
     side = 1.0 if normal[1] > 0 else -1.0
-    rally.balls.pos[0] = head + side * 0.3 * normal
-    rally.balls.vel[0] = -side * 20.0 * normal
+    # Close and fast, so that it meets the face within the first substep, before the racket moves on.
+    rally.balls.pos[0] = head + side * 0.08 * normal
+    rally.balls.vel[0] = -side * 40.0 * normal
     rally.balls.spin[0] = 0.0
     for _ in range(3):
         rally.step()

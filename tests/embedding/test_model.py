@@ -49,9 +49,46 @@ def test_bad_sizes_are_refused():
 
 def test_residual_decoder_predicts_the_change():
     torch.manual_seed(0)
-    residual, direct = MotionVAE(ModelConfig(**{**SMALL.__dict__, "residual": True})), MotionVAE(SMALL)
+    glob = ModelConfig(**{**SMALL.__dict__, "plane_invariant": False})
+    residual, direct = MotionVAE(ModelConfig(**{**glob.__dict__, "residual": True})), MotionVAE(glob)
     direct.load_state_dict(residual.state_dict())
     z, c = torch.randn(5, 8), torch.randn(5, POSE_DIM)
     a, b = residual.decode(z, c), direct.decode(z, c)
     assert torch.allclose(a[:, :POSE_DIM], c + b[:, :POSE_DIM], atol=1e-6)
     assert torch.allclose(a[:, POSE_DIM:], b[:, POSE_DIM:])
+
+
+def test_plane_invariant_model_moves_with_the_player():
+    """Shifting the previous pose and the encoded pose across the court shifts the decoded root
+    by as much and changes nothing else: the networks do not see court x, y."""
+    torch.manual_seed(0)
+    model = MotionVAE(SMALL)
+    assert SMALL.plane_invariant
+    pose, condition, z = torch.randn(4, POSE_DIM), torch.randn(4, POSE_DIM), torch.randn(4, 8)
+    shift = torch.zeros(POSE_DIM)
+    shift[:2] = torch.tensor([1.5, -0.7])
+    a, b = model.decode(z, condition), model.decode(z, condition + shift)
+    assert torch.allclose(b[:, :2], a[:, :2] + shift[:2], atol=1e-5)
+    assert torch.allclose(b[:, 2:], a[:, 2:], atol=1e-5)
+    mu_a, _ = model.encode(pose, condition)
+    mu_b, _ = model.encode(pose + shift, condition + shift)
+    assert torch.allclose(mu_a, mu_b, atol=1e-5)
+    # a globally conditioned model does see the shift
+    glob = MotionVAE(ModelConfig(**{**SMALL.__dict__, "plane_invariant": False}))
+    assert (glob.decode(z, condition + shift)[:, 2:] - glob.decode(z, condition)[:, 2:]).abs().max() > 1e-3
+
+
+def test_checkpoints_from_before_plane_invariance_load_global():
+    import dataclasses
+
+    from tennislab.embedding.features import Normalizer
+    from tennislab.embedding.rollout import MotionEmbedding
+    from tennislab.humanoid.skeleton import BodyShape
+
+    model = MotionVAE(SMALL)
+    emb = MotionEmbedding(model, Normalizer(torch.zeros(POSE_DIM), torch.ones(POSE_DIM)), torch.zeros(2, POSE_DIM), 30.0,
+                          BodyShape(), "right", "one", "rh1", {})
+    data = emb.to_checkpoint()
+    assert MotionEmbedding.from_checkpoint(data).model.config.plane_invariant
+    old = dict(data, model_config={k: v for k, v in dataclasses.asdict(SMALL).items() if k != "plane_invariant"})
+    assert not MotionEmbedding.from_checkpoint(old).model.config.plane_invariant

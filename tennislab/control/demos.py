@@ -1,0 +1,402 @@
+"""`tennislab control pretrain`: demonstrations from the generated library, and behaviour cloning.
+
+Beyond the paper, to make the high-level policy affordable on our machines. PPO from scratch
+over MVAE latents pays only once a swing meets a ball, which random latents almost never do (the
+paper spent ~5e9 samples; we reach ~3e6 an hour). Our generated library knows, for every one of
+its shots, where and when the racket met the ball, so the policy can first copy it:
+
+1. expert actions: each generated rally is followed through the MVAE by the latents of
+   `tennislab.embedding.inversion.fit_latents` (closed loop: each frame decoded from the previous
+   decoded one), with the clip's own wrist and elbow angles as the three corrections;
+2. balls: for each of the player's groundstrokes, a ball of the launcher's own distribution,
+   moved across the court (flight is the same everywhere on the court, bar the net, which it
+   must still clear) so that it meets the replayed racket head at the moment of contact;
+3. hindsight targets: the demonstration is played once in the tennis environment to see where
+   each returned ball lands and with which spin, then again with that landing as the asked target,
+   so every observation agrees with what its action achieves;
+4. behaviour cloning: the actor regresses the expert's actions (observation normalisation fitted to
+   the demonstrations) and the critic their discounted returns. The result is an ordinary PPO
+   checkpoint (`latest.pt`) that `tennislab control train --init-from` fine-tunes and
+   `tennislab eval` measures.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from tennislab.config import to_dict, write_resolved_config
+from tennislab.control.env import TaskConfig, TennisEnv, launch_tracks, stage_task
+from tennislab.control.train import embedding_path
+from tennislab.court.geometry import net_height
+from tennislab.embedding.features import pose_features
+from tennislab.embedding.inversion import fit_latents
+from tennislab.embedding.rollout import MotionEmbedding
+from tennislab.errors import UserError
+from tennislab.humanoid.skeleton import joint_offsets
+from tennislab.io import write_json
+from tennislab.kinematics.rotations import quat_to_euler_xyz
+from tennislab.motion.clip import MotionClip
+from tennislab.motion.generator import generate_clips
+from tennislab.physics.launcher import Launch, sample_launches
+from tennislab.rl.ppo import LATEST, PPOConfig, Trainer
+from tennislab.rl.vecenv import RslVecEnv, policy_observation
+from tennislab.sim.world import ball_flight
+
+NEVER = 1 << 30
+"""launch frame of 'no more balls'"""
+
+
+@dataclasses.dataclass(frozen=True)
+class MeetingRules:
+    """How far a launcher ball may be moved to meet a demonstrated contact."""
+
+    height_tolerance_m: float = 0.03
+    max_shift_x_m: float = 3.0
+    max_shift_y_m: float = 1.5
+    net_clearance_m: float = 0.05
+    """the moved ball's bottom must pass this far above the net"""
+    settle_frames: int = 8
+    """a ball is launched at least this many frames after the player's previous contact"""
+
+
+@dataclasses.dataclass
+class PretrainArgs:
+    out: Path
+    """run folder: latest.pt (a PPO checkpoint), summary.json, config.json"""
+    style: str = "rh1"
+    embedding: Optional[Path] = None
+    """motion VAE (default: the style's shipped one)"""
+    minutes: float = 30.0
+    """generated rallies to demonstrate (serve points are left out: episodes start in a ready pose)"""
+    seed: int = 0
+    episode_frames: int = 300
+    """demonstrations are cut to one episode"""
+    fit_iterations: int = 12
+    """optimiser steps per frame of the latent fit"""
+    fit_batch: int = 128
+    epochs: int = 60
+    batch_size: int = 512
+    lr: float = 1e-3
+    held_out_fraction: float = 0.1
+    launch_pool: int = 4096
+    """launcher balls to choose each demonstrated ball from"""
+    rules: MeetingRules = dataclasses.field(default_factory=MeetingRules)
+    torch_threads: int = 1
+    ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
+    """the network of the PPO stages that fine-tune the result"""
+    progress_bar: bool = True
+
+
+# -- expert actions -------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Expert:
+    """Demonstrated episodes, padded to one length T: B clips."""
+
+    start: torch.Tensor        # (B, 288) the first frame's features
+    actions: torch.Tensor      # (B, T, latent + 3)
+    valid: torch.Tensor        # (B, T) steps inside the clip
+    racket: torch.Tensor       # (B, T + 1, 3) replayed racket head centre per frame (0: start)
+    contacts: list[list[int]]  # per clip: frames (after that many steps) of its groundstroke contacts
+    root_error_m: float
+    """mean distance of the replayed root from the clip's"""
+
+
+def correction_angles(env_character, rotations: torch.Tensor) -> torch.Tensor:
+    """(..., 3) the corrections ("overwrite" actions) that reproduce the wrist and elbow angles of
+    local rotations (..., 24, 4)."""
+    c = env_character
+    joints = torch.tensor([c.wrist, c.elbow])
+    angles = quat_to_euler_xyz(rotations[..., joints, :])[..., torch.tensor([0, 0, 1]), c.correction_axes]
+    return torch.maximum(torch.minimum(angles, c.correction_hi), c.correction_lo) / c.cfg.correction_scale
+
+
+def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[MotionClip], iterations: int, batch: int,
+                   progress: bool = True) -> Expert:
+    """Latents and corrections that replay `clips` (each at least 3 frames), and the racket path they give."""
+    from tennislab.control.character import KinematicCharacter
+
+    if task.character.corrections != "overwrite":
+        raise UserError("demonstrations give the corrections as joint angles: use corrections='overwrite'")
+    offsets = torch.as_tensor(joint_offsets(embedding.shape), dtype=torch.float32)
+    frames = min(max(len(c.root_pos) for c in clips), task.episode_frames + 2)
+    feats, rots, valid = [], [], []
+    for clip in clips:
+        n = min(len(clip.root_pos), frames)
+        pad = np.r_[np.arange(n), np.full(frames - n, n - 1)]
+        root = torch.as_tensor(clip.root_pos[pad], dtype=torch.float32)
+        rot = torch.as_tensor(clip.rotations[pad], dtype=torch.float32)
+        f = pose_features(root, rot, offsets, clip.fps)
+        f[n - 1:, 3:6] = 0.0  # the held last frame stands still
+        feats.append(f)
+        rots.append(rot[2:])
+        valid.append(torch.arange(frames - 2) < n - 2)
+    feats, rots, valid = torch.stack(feats), torch.stack(rots), torch.stack(valid)
+    latents, root_err = [], []
+    chunks = range(0, len(clips), batch)
+    for i in tqdm(chunks, desc="latent fit", unit="batch", disable=not progress):
+        fit = fit_latents(embedding, feats[i:i + batch], iterations=iterations, latent_clip=task.character.latent_clip)
+        latents.append(fit.latents)
+        root_err.append(fit.root_error_m[valid[i:i + batch]])
+    latents = torch.cat(latents)
+    character = KinematicCharacter(embedding, len(clips), task.character)
+    corrections = correction_angles(character, rots)
+    character.reset(torch.arange(len(clips)), feats[:, 0])
+    racket = [character.frame.racket_centre.clone()]
+    for t in range(latents.shape[1]):
+        racket.append(character.step(latents[:, t], corrections[:, t]).racket_centre.clone())
+    # Clip frame c is reached after c - 1 steps (the features start at clip frame 1).
+    contacts = [[c.frame - 1 for c in clip.contacts if c.own and c.stroke != "serve" and 2 <= c.frame - 1 < frames - 1]
+                for clip in clips]
+    return Expert(start=feats[:, 0], actions=torch.cat([latents, corrections], -1), valid=valid,
+                  racket=torch.stack(racket, 1), contacts=contacts, root_error_m=float(torch.cat(root_err).mean()))
+
+
+# -- balls that meet the demonstrated contacts ----------------------------------------------------
+
+@dataclasses.dataclass
+class BallSchedule:
+    """Per clip, the balls to launch: (B, K) launch frames (NEVER: none), pool rows, targets."""
+
+    frame: np.ndarray
+    ball: np.ndarray
+    target: np.ndarray      # (B, K, 2), NaN: drawn by the task
+    topspin: np.ndarray     # (B, K)
+
+
+def _crossing_height(track: np.ndarray, bounce_frame: np.ndarray, offsets_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(P, Y) x and z of each ball when it crosses y = offsets_y (before its bounce)."""
+    xs, zs = np.full((len(track), len(offsets_y)), np.nan), np.full((len(track), len(offsets_y)), np.nan)
+    for p in range(len(track)):
+        pre = track[p, : max(int(bounce_frame[p]), 2)]
+        order = np.argsort(pre[:, 1])
+        xs[p] = np.interp(offsets_y, pre[order, 1], pre[order, 0], left=np.nan, right=np.nan)
+        zs[p] = np.interp(offsets_y, pre[order, 1], pre[order, 2], left=np.nan, right=np.nan)
+    return xs, zs
+
+
+def meeting_balls(pool: Launch, flight, fps: float, substeps: int, expert: Expert, rules: MeetingRules,
+                  max_incoming_s: float, ball_radius: float) -> tuple[Launch, BallSchedule, int]:
+    """Launcher balls moved to meet each demonstrated contact halfway through its control step;
+    returns the moved balls (one per met contact), the schedule, and how many contacts got none."""
+    if substeps % 2:
+        raise UserError("demonstrations need an even number of physics substeps per control frame")
+    half = launch_tracks(pool, flight, 2.0 * fps, max_incoming_s, substeps // 2)  # (P, H, 3) at half frames
+    bounce_h = pool.bounce_time * 2.0 * fps
+    grid = np.linspace(-rules.max_shift_y_m, rules.max_shift_y_m, 61)
+    net_x, net_z = _crossing_height(half, bounce_h, -grid)
+    h = np.arange(1, half.shape[1], 2)  # odd half frames: the middle of a control step
+    after = h[None] > bounce_h[:, None] + 1
+    rows: list[tuple[int, int, int, np.ndarray]] = []  # (clip, launch frame, pool row, shift)
+    missing = 0
+    racket = expert.racket.double().numpy()
+    for b, frames in enumerate(expert.contacts):
+        earliest = 1
+        for k in frames:
+            meet = 0.5 * (racket[b, k - 1] + racket[b, k])
+            z = half[:, h, 2]
+            launch = k - (h + 1) // 2
+            ok = after & (np.abs(z - meet[2]) < rules.height_tolerance_m) & (launch[None] >= earliest)
+            shift = meet[None, None, :2] - half[:, h, :2]
+            ok &= (np.abs(shift[..., 0]) <= rules.max_shift_x_m) & (np.abs(shift[..., 1]) <= rules.max_shift_y_m)
+            p_idx, h_idx = np.nonzero(ok)
+            if len(p_idx):
+                d = shift[p_idx, h_idx]
+                g = np.clip(np.round((d[:, 1] + rules.max_shift_y_m) / (grid[1] - grid[0])).astype(int), 0, len(grid) - 1)
+                top = net_z[p_idx, g] - ball_radius - net_height(net_x[p_idx, g] + d[:, 0])
+                clear = np.isfinite(top) & (top > rules.net_clearance_m)
+                p_idx, h_idx, d = p_idx[clear], h_idx[clear], d[clear]
+            if not len(p_idx):
+                missing += 1
+                continue
+            best = int(np.argmin(np.abs(d).sum(1)))
+            rows.append((b, int(launch[h_idx[best]]), int(p_idx[best]), d[best]))
+            earliest = k + rules.settle_frames
+    picks = np.array([r[2] for r in rows], int)
+    shifts = np.array([np.r_[r[3], 0.0] for r in rows]).reshape(-1, 3)
+    moved = Launch(pos=pool.pos[picks] + shifts, vel=pool.vel[picks].copy(), spin=pool.spin[picks].copy(),
+                   bounce_pos=pool.bounce_pos[picks] + shifts, bounce_time=pool.bounce_time[picks].copy(),
+                   interval=pool.interval[picks].copy(), acceptance=pool.acceptance)
+    per_clip = np.bincount([r[0] for r in rows], minlength=len(expert.contacts))
+    k_max = max(int(per_clip.max(initial=0)), 1)
+    schedule = BallSchedule(frame=np.full((len(expert.contacts), k_max + 1), NEVER), ball=np.zeros((len(expert.contacts), k_max + 1), int),
+                            target=np.full((len(expert.contacts), k_max + 1, 2), np.nan), topspin=np.ones((len(expert.contacts), k_max + 1), bool))
+    slot = np.zeros(len(expert.contacts), int)
+    for i, (b, frame, _, _) in enumerate(rows):
+        schedule.frame[b, slot[b]], schedule.ball[b, slot[b]] = frame, i
+        slot[b] += 1
+    return moved, schedule, missing
+
+
+class DemonstrationEnv(TennisEnv):
+    """The tennis task replaying demonstrations: each environment starts at its clip's first frame
+    and receives its scheduled balls (with scheduled targets where given)."""
+
+    def __init__(self, embedding: MotionEmbedding, cfg: TaskConfig, start: torch.Tensor, pool: Launch, schedule: BallSchedule) -> None:
+        self.demo_start, self.schedule = start, schedule
+        self.cursor = np.zeros(len(start), int)
+        super().__init__(embedding, cfg)
+        self.set_pool(pool)
+
+    def _start_features(self, envs: np.ndarray) -> torch.Tensor:
+        return self.demo_start[torch.as_tensor(envs)].clone()
+
+    def _first_launch(self, envs: np.ndarray) -> np.ndarray:
+        self.cursor[envs] = 0
+        return self.schedule.frame[envs, 0]
+
+    def _next_balls(self, envs: np.ndarray):
+        _, drawn, drawn_topspin, _ = super()._next_balls(envs)
+        i = self.cursor[envs]
+        given = self.schedule.target[envs, i]
+        known = np.isfinite(given[:, 0])
+        target = np.where(known[:, None], given, drawn)
+        topspin = np.where(known, self.schedule.topspin[envs, i], drawn_topspin)
+        self.cursor[envs] = np.minimum(i + 1, self.schedule.frame.shape[1] - 1)
+        return self.schedule.ball[envs, i], target, topspin, self.schedule.frame[envs, self.cursor[envs]]
+
+
+@dataclasses.dataclass
+class Played:
+    obs: torch.Tensor      # (B, T, D) before each step
+    reward: torch.Tensor   # (B, T)
+    outcome: dict          # per (clip, ball slot): hit, in, landing, topspin
+
+
+def play(env: DemonstrationEnv, expert: Expert) -> Played:
+    """Step the demonstration environment through the expert's actions; what each ball did."""
+    steps = expert.actions.shape[1]
+    b, k = env.schedule.frame.shape
+    landing = np.full((b, k, 2), np.nan)
+    hit, landed_in, topspin = np.zeros((b, k), bool), np.zeros((b, k), bool), np.zeros((b, k), bool)
+    obs, rewards = [env.observe()], []
+    for t in range(steps):
+        o, r, _, _, _ = env.step(expert.actions[:, t])
+        rewards.append(r)
+        if t < steps - 1:
+            obs.append(o)
+        slot = env.balls_launched - 1
+        has = slot >= 0
+        rows, slots = np.nonzero(has)[0], slot[has]
+        hit[rows, slots] = env.balls.returned[rows]
+        landed_in[rows, slots] = env.balls.estimated_in[rows]
+        topspin[rows, slots] = env.balls.estimated_topspin[rows]
+        landing[rows, slots] = env.balls.estimated_bounce[rows]
+    return Played(obs=torch.stack(obs, 1), reward=torch.stack(rewards, 1),
+                  outcome={"hit": hit, "in": landed_in & hit, "landing": landing, "topspin": topspin})
+
+
+def discounted(reward: torch.Tensor, valid: torch.Tensor, gamma: float) -> torch.Tensor:
+    """(B, T) returns of each step to the end of its demonstration."""
+    out = torch.zeros_like(reward)
+    running = torch.zeros(reward.shape[0])
+    for t in range(reward.shape[1] - 1, -1, -1):
+        running = torch.where(valid[:, t], reward[:, t] + gamma * running, 0.0)
+        out[:, t] = running
+    return out
+
+
+# -- the command ----------------------------------------------------------------------------------
+
+def demonstration_task(args: PretrainArgs, num_envs: int) -> TaskConfig:
+    return stage_task(3, num_envs=num_envs, episode_frames=args.episode_frames + 1, launch_pool=1, stagger_episodes=False,
+                      terminate_on_fall=False, seed=args.seed)
+
+
+def clone(trainer: Trainer, obs: torch.Tensor, actions: torch.Tensor, returns: torch.Tensor, held_out: torch.Tensor,
+          args: PretrainArgs) -> dict:
+    """Fit the trainer's actor to the actions and its critic to the returns; returns the losses."""
+    actor, critic = trainer.alg.actor, trainer.alg.critic
+    train = ~held_out
+    for model in (actor, critic):
+        model.train()
+        model.update_normalization(policy_observation(obs[train]))
+    params = list(actor.mlp.parameters()) + list(critic.mlp.parameters())
+    opt = torch.optim.Adam(params, lr=args.lr)
+    rows = torch.nonzero(train)[:, 0]
+    scale = returns[train].std().clamp_min(1e-6)
+    generator = torch.Generator().manual_seed(args.seed)
+    history = []
+    for epoch in tqdm(range(args.epochs), desc="clone", unit="epoch", disable=not args.progress_bar):
+        order = rows[torch.randperm(len(rows), generator=generator)]
+        for i in range(0, len(order), args.batch_size):
+            idx = order[i:i + args.batch_size]
+            td = policy_observation(obs[idx])
+            action_loss = (actor(td) - actions[idx]).pow(2).mean()
+            value_loss = ((critic(td)[:, 0] - returns[idx]) / scale).pow(2).mean()
+            opt.zero_grad()
+            (action_loss + 0.1 * value_loss).backward()
+            opt.step()
+        with torch.no_grad():
+            td = policy_observation(obs[held_out])
+            history.append({"epoch": epoch, "train_action_mse": float(action_loss),
+                            "held_out_action_mse": float((actor(td) - actions[held_out]).pow(2).mean()) if held_out.any() else float("nan")})
+    return history[-1] | {"epochs": args.epochs}
+
+
+def run(args: PretrainArgs) -> dict:
+    if (args.out / LATEST).exists():
+        raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
+    if args.minutes <= 0 or args.episode_frames < 2 or args.epochs < 1 or args.fit_iterations < 1:
+        raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
+    began = time.perf_counter()
+    torch.set_num_threads(args.torch_threads)
+    embedding_file = args.embedding or embedding_path(args.style)
+    embedding = MotionEmbedding.load(embedding_file)
+    if embedding.style != args.style:
+        raise UserError(f"{embedding_file} is a {embedding.style} motion VAE, not {args.style}")
+    clips = [c for c in generate_clips(args.style, args.minutes, args.seed) if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
+    if not clips:
+        raise UserError("no return points were generated: raise --minutes")
+    task = demonstration_task(args, len(clips))
+    expert = expert_actions(embedding, task, clips, args.fit_iterations, args.fit_batch, args.progress_bar)
+
+    flight = ball_flight(task.surface, task.physics_hz)
+    launch_cfg = dataclasses.replace(task.launch, physics_dt=1.0 / task.physics_hz, toward=-1)
+    source = sample_launches(args.launch_pool, np.random.default_rng(args.seed), launch_cfg, flight)
+    substeps = task.physics_hz // round(embedding.fps)
+    moved, schedule, missing = meeting_balls(source, flight, embedding.fps, substeps, expert, args.rules,
+                                             task.rules.max_incoming_s, flight.params.radius_m)
+    # Pass 1: where each met ball goes; pass 2: the same play, asked for exactly that.
+    first = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
+    good = first.outcome["in"]
+    schedule.target[good] = first.outcome["landing"][good]
+    schedule.topspin[good] = first.outcome["topspin"][good]
+    played = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
+    scheduled = schedule.frame < NEVER
+    stats = {
+        "clips": len(clips), "frames": int(expert.valid.sum()), "contacts": int(sum(len(c) for c in expert.contacts)),
+        "balls_met": int(scheduled.sum()), "contacts_without_ball": missing, "replay_root_error_m": expert.root_error_m,
+        "expert_hit_rate": float(played.outcome["hit"][scheduled].mean()) if scheduled.any() else 0.0,
+        "expert_in_rate": float(played.outcome["in"][scheduled].mean()) if scheduled.any() else 0.0,
+    }
+
+    ppo = args.ppo
+    returns = discounted(played.reward, expert.valid, ppo.gamma)
+    held = torch.as_tensor(np.random.default_rng(args.seed).random(len(clips)) < args.held_out_fraction)
+    mask = expert.valid
+    obs, actions, rets = played.obs[mask], expert.actions[mask], returns[mask]
+    held_out = held[:, None].expand_as(mask)[mask]
+    net_task = stage_task(3)
+    trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out,
+                      meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
+                            "env": to_dict(net_task), "pretrained": "behaviour cloning of generated demonstrations"})
+    losses = clone(trainer, obs, actions, rets, held_out, args)
+    args.out.mkdir(parents=True, exist_ok=True)
+    trainer.progress.wall_s = time.perf_counter() - began
+    trainer.save(args.out / LATEST)
+    write_resolved_config(args, args.out)
+    summary = {"demonstrations": stats, "clone": losses, "samples": int(len(obs)), "wall_s": round(time.perf_counter() - began, 1)}
+    write_json(args.out / "summary.json", summary)
+    print(f"{stats['clips']} demonstrations, {stats['frames']} frames, {stats['balls_met']} balls met of {stats['contacts']} contacts; "
+          f"expert hit {stats['expert_hit_rate']:.2f}, in {stats['expert_in_rate']:.2f}; clone held-out action MSE "
+          f"{losses['held_out_action_mse']:.3f}; wrote {args.out / LATEST}")
+    return summary
+
