@@ -36,7 +36,7 @@ from tennislab.control.env import TaskConfig, TennisEnv, launch_tracks, stage_ta
 from tennislab.control.train import embedding_path
 from tennislab.court.geometry import net_height
 from tennislab.embedding.features import pose_features
-from tennislab.embedding.inversion import fit_latents
+from tennislab.embedding.inversion import best_latent, fit_latents
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import joint_offsets
@@ -82,6 +82,11 @@ class PretrainArgs:
     """optimiser steps per frame of the latent fit"""
     fit_batch: int = 128
     epochs: int = 60
+    dagger_rounds: int = 3
+    """rounds of DAgger after the first cloning: the cloned policy plays the demonstrations (mixed
+    with the expert, whose share halves each round) and every state it visits is labelled with the
+    expert's action there; a policy cloned from the expert's states alone drifts off them"""
+    dagger_epochs: int = 20
     batch_size: int = 512
     lr: float = 1e-3
     held_out_fraction: float = 0.1
@@ -101,6 +106,7 @@ class Expert:
     """Demonstrated episodes, padded to one length T: B clips."""
 
     start: torch.Tensor        # (B, 288) the first frame's features
+    target: torch.Tensor       # (B, T + 1, 288) the clip's frames (padded by holding the last)
     actions: torch.Tensor      # (B, T, latent + 3)
     valid: torch.Tensor        # (B, T) steps inside the clip
     racket: torch.Tensor       # (B, T + 1, 3) replayed racket head centre per frame (0: start)
@@ -155,7 +161,7 @@ def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[Mot
     # Clip frame c is reached after c - 1 steps (the features start at clip frame 1).
     contacts = [[c.frame - 1 for c in clip.contacts if c.own and c.stroke != "serve" and 2 <= c.frame - 1 < frames - 1]
                 for clip in clips]
-    return Expert(start=feats[:, 0], actions=torch.cat([latents, corrections], -1), valid=valid,
+    return Expert(start=feats[:, 0], target=feats, actions=torch.cat([latents, corrections], -1), valid=valid,
                   racket=torch.stack(racket, 1), contacts=contacts, root_error_m=float(torch.cat(root_err).mean()))
 
 
@@ -293,6 +299,33 @@ def play(env: DemonstrationEnv, expert: Expert) -> Played:
                   outcome={"hit": hit, "in": landed_in & hit, "landing": landing, "topspin": topspin})
 
 
+def dagger_round(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig, expert: Expert, pool: Launch,
+                 schedule: BallSchedule, beta: float, iterations: int, generator: torch.Generator) -> tuple[Played, torch.Tensor, float]:
+    """The actor plays the demonstrations, each step overruled by the expert with probability
+    `beta`; returns what was seen (observations, rewards), the expert's label for every visited
+    state (the latent that best takes the character from where it is toward the clip's next
+    frame, and the clip's corrections), and the share of scheduled balls hit."""
+    env = DemonstrationEnv(embedding, task, expert.start, pool, schedule)
+    actor = trainer.alg.actor
+    actor.eval()
+    latent = embedding.latent_dim
+    obs, seen, labels, rewards = env.observe(), [], [], []
+    for t in range(expert.actions.shape[1]):
+        z = best_latent(embedding, env.character.rollout.condition, embedding.normalizer.normalize(expert.target[:, t + 1]),
+                        iterations, latent_clip=task.character.latent_clip)
+        label = torch.cat([z, expert.actions[:, t, latent:]], -1)
+        with torch.no_grad():
+            own = actor(policy_observation(obs))
+        take = torch.rand(len(label), generator=generator) < beta
+        seen.append(obs)
+        labels.append(label)
+        obs, reward, _, _, _ = env.step(torch.where(take[:, None], label, own))
+        rewards.append(reward)
+    shots = env.balls.take_finished()
+    hit_rate = float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
+    return Played(obs=torch.stack(seen, 1), reward=torch.stack(rewards, 1), outcome={}), torch.stack(labels, 1), hit_rate
+
+
 def discounted(reward: torch.Tensor, valid: torch.Tensor, gamma: float) -> torch.Tensor:
     """(B, T) returns of each step to the end of its demonstration."""
     out = torch.zeros_like(reward)
@@ -311,20 +344,21 @@ def demonstration_task(args: PretrainArgs, num_envs: int) -> TaskConfig:
 
 
 def clone(trainer: Trainer, obs: torch.Tensor, actions: torch.Tensor, returns: torch.Tensor, held_out: torch.Tensor,
-          args: PretrainArgs) -> dict:
-    """Fit the trainer's actor to the actions and its critic to the returns; returns the losses."""
+          args: PretrainArgs, epochs: int, new_rows: torch.Tensor) -> dict:
+    """Fit the trainer's actor to the actions and its critic to the returns (observation
+    normalisation updated with `new_rows`); returns the last epoch's losses."""
     actor, critic = trainer.alg.actor, trainer.alg.critic
     train = ~held_out
     for model in (actor, critic):
         model.train()
-        model.update_normalization(policy_observation(obs[train]))
+        model.update_normalization(policy_observation(obs[new_rows & train]))
     params = list(actor.mlp.parameters()) + list(critic.mlp.parameters())
     opt = torch.optim.Adam(params, lr=args.lr)
     rows = torch.nonzero(train)[:, 0]
     scale = returns[train].std().clamp_min(1e-6)
     generator = torch.Generator().manual_seed(args.seed)
     history = []
-    for epoch in tqdm(range(args.epochs), desc="clone", unit="epoch", disable=not args.progress_bar):
+    for epoch in tqdm(range(epochs), desc="clone", unit="epoch", disable=not args.progress_bar):
         order = rows[torch.randperm(len(rows), generator=generator)]
         for i in range(0, len(order), args.batch_size):
             idx = order[i:i + args.batch_size]
@@ -338,7 +372,7 @@ def clone(trainer: Trainer, obs: torch.Tensor, actions: torch.Tensor, returns: t
             td = policy_observation(obs[held_out])
             history.append({"epoch": epoch, "train_action_mse": float(action_loss),
                             "held_out_action_mse": float((actor(td) - actions[held_out]).pow(2).mean()) if held_out.any() else float("nan")})
-    return history[-1] | {"epochs": args.epochs}
+    return history[-1] | {"epochs": epochs, "rows": int(train.sum())}
 
 
 def run(args: PretrainArgs) -> dict:
@@ -388,15 +422,30 @@ def run(args: PretrainArgs) -> dict:
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out,
                       meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
                             "env": to_dict(net_task), "pretrained": "behaviour cloning of generated demonstrations"})
-    losses = clone(trainer, obs, actions, rets, held_out, args)
+    losses = [clone(trainer, obs, actions, rets, held_out, args, args.epochs, torch.ones(len(obs), dtype=torch.bool))]
+    generator = torch.Generator().manual_seed(args.seed)
+    for r in range(args.dagger_rounds):
+        beta = 0.5 ** (r + 1)
+        seen, labels, hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, beta, args.fit_iterations, generator)
+        obs = torch.cat([obs, seen.obs[mask]])
+        actions = torch.cat([actions, labels[mask]])
+        rets = torch.cat([rets, discounted(seen.reward, mask, ppo.gamma)[mask]])
+        new_rows = torch.zeros(len(obs), dtype=torch.bool)
+        new_rows[-int(mask.sum()):] = True
+        held_out = torch.cat([held_out, held[:, None].expand_as(mask)[mask]])
+        losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows)
+                      | {"round": r + 1, "expert_share": beta, "played_hit_rate": hit_rate})
+    _, _, own_hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, 0.0, 1, generator)
+    stats["cloned_policy_hit_rate"] = own_hit_rate
     args.out.mkdir(parents=True, exist_ok=True)
     trainer.progress.wall_s = time.perf_counter() - began
     trainer.save(args.out / LATEST)
     write_resolved_config(args, args.out)
     summary = {"demonstrations": stats, "clone": losses, "samples": int(len(obs)), "wall_s": round(time.perf_counter() - began, 1)}
+    losses = losses[-1]
     write_json(args.out / "summary.json", summary)
     print(f"{stats['clips']} demonstrations, {stats['frames']} frames, {stats['balls_met']} balls met of {stats['contacts']} contacts; "
-          f"expert hit {stats['expert_hit_rate']:.2f}, in {stats['expert_in_rate']:.2f}; clone held-out action MSE "
-          f"{losses['held_out_action_mse']:.3f}; wrote {args.out / LATEST}")
+          f"expert hit {stats['expert_hit_rate']:.2f}, in {stats['expert_in_rate']:.2f}; cloned policy hit {own_hit_rate:.2f}, "
+          f"held-out action MSE {losses['held_out_action_mse']:.3f}; wrote {args.out / LATEST}")
     return summary
 

@@ -32,6 +32,7 @@ import torch
 
 from tennislab.control.balls import INCOMING, BallRound, BallRules
 from tennislab.control.character import NUM_CORRECTIONS, CharacterConfig, CharacterFrame, KinematicCharacter
+from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
@@ -115,6 +116,12 @@ class TaskConfig:
     stagger_episodes: bool = True
     """start the environments at random points of their first episode (training); off for
     evaluation, where every episode is one whole session"""
+    serve_fraction: float = 0.0
+    """share of episodes that start with the player's serve: a pre-serve pose from the generated
+    library, the ball tossed to the serve's contact point, the target in the diagonal service box
+    (tennislab.control.serve); the launcher's balls follow as in any episode"""
+    serve_poses: int = 64
+    """distinct pre-serve states drawn from the generator"""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -126,6 +133,8 @@ class TaskConfig:
             raise UserError(f"physics_hz must be a multiple of the 30 Hz control rate, got {self.physics_hz}")
         if self.forecast_frames < 1 or self.forecast_stride < 1:
             raise UserError("forecast_frames and forecast_stride must be positive")
+        if not 0.0 <= self.serve_fraction <= 1.0 or self.serve_poses < 1:
+            raise UserError(f"serve_fraction must be in [0, 1] and serve_poses positive, got {self.serve_fraction}, {self.serve_poses}")
 
 
 def stage_task(stage: int, **overrides) -> TaskConfig:
@@ -163,6 +172,11 @@ class TennisEnv:
         head = RacketHead(radius_m=humanoid.racket.head_radius_m, thickness_m=humanoid.racket.head_thickness_m)
         self.balls = BallRound(n, self.flight, head, cfg.rules)
         launch_cfg = dataclasses.replace(cfg.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1)
+        self.serves: Optional[ServeStarts] = None
+        if cfg.serve_fraction > 0:
+            self.serves = serve_starts(embedding, self.flight, cfg.physics_hz, cfg.serve_poses, cfg.seed)
+        self.serving = np.zeros(n, bool)
+        self.serve_row = np.zeros(n, int)
         self.set_pool(sample_launches(cfg.launch_pool, self.rng, launch_cfg, self.flight))
         self.pick = np.zeros(n, int)
         """the pool ball now incoming, per environment (its forecast is a lookup)"""
@@ -183,10 +197,17 @@ class TennisEnv:
             self.episode_length_buf[:] = torch.randint(cfg.episode_frames, (n,), generator=self.torch_rng)
 
     def set_pool(self, pool: Launch) -> None:
-        """The incoming balls launches pick from, with their forecast tracks and hitting points."""
+        """The incoming balls launches pick from (the serves' tosses after them), with their
+        forecast tracks and hitting points (a toss's: its serve's contact)."""
+        self.launcher_balls = len(pool.pos)
+        if self.serves is not None:
+            pool = concat_launches(pool, self.serves.toss)
         self.pool = pool
         self.pool_track = launch_tracks(pool, self.flight, self.fps, self.cfg.rules.max_incoming_s, self.substeps)
         self.hit_frame, self.hit_xy = hitting_points(self.pool_track, pool.bounce_time * self.fps, self.cfg.hitting_height_m)
+        if self.serves is not None:
+            self.hit_frame[self.launcher_balls:] = self.serves.contact_frame - 1
+            self.hit_xy[self.launcher_balls:] = self.serves.contact[:, :2]
 
     @property
     def player_frame(self) -> CharacterFrame:
@@ -218,23 +239,34 @@ class TennisEnv:
         start = self.embedding.start_poses[torch.randint(len(self.embedding.start_poses), (k,), generator=self.torch_rng)].clone()
         start[:, 0] += torch.as_tensor(self.rng.uniform(*cfg.start_x, k), dtype=torch.float32)
         start[:, 1] += torch.as_tensor(self.rng.uniform(*cfg.start_y, k), dtype=torch.float32)
+        if self.serves is not None:
+            serving = self.rng.random(k) < cfg.serve_fraction
+            rows = self.rng.integers(len(self.serves.features), size=k)
+            self.serving[envs], self.serve_row[envs] = serving, rows
+            start[torch.as_tensor(serving)] = self.serves.features[rows[serving]]
         return start
 
     def _first_launch(self, envs: np.ndarray) -> np.ndarray:
-        """Frame of each new episode's first launch."""
-        return np.round(self.rng.uniform(*self.cfg.first_launch_s, len(envs)) * self.fps).astype(int)
+        """Frame of each new episode's first launch (a serve's toss: the end of the first step)."""
+        first = np.round(self.rng.uniform(*self.cfg.first_launch_s, len(envs)) * self.fps).astype(int)
+        return np.where(self.serving[envs], 1, first)
 
     def _next_balls(self, envs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """For the launches now in `envs`: (pool ball, target bounce (k, 2), wanted topspin, frame
         of the launch after it), drawn from the task's distributions."""
         cfg, k = self.cfg, len(envs)
-        pick = self.rng.integers(len(self.pool.pos), size=k)
+        pick = self.rng.integers(self.launcher_balls, size=k)
         if cfg.stage == 3:
             target = np.stack([self.rng.uniform(*cfg.target_x, k), self.rng.uniform(*cfg.target_y, k)], 1)
         else:
             target = np.asarray(FIXED_TARGETS)[self.rng.integers(len(FIXED_TARGETS), size=k)]
         topspin = self.rng.random(k) < cfg.topspin_target_fraction
         interval = self.rng.uniform(*cfg.launch.interval_s, k)
+        toss = self.serving[envs] & (self.balls_launched[envs] == 0)
+        if toss.any():
+            pick[toss] = self.launcher_balls + self.serve_row[envs[toss]]
+            root_x = self.player_frame.root_pos[torch.as_tensor(envs[toss]), 0].numpy().astype(float)
+            target[toss] = serve_targets(root_x, self.rng)
         return pick, target, topspin, self.balls.frame[envs] + np.round(interval * self.fps).astype(int)
 
     def _launch(self, mask: np.ndarray) -> None:
@@ -302,7 +334,8 @@ class TennisEnv:
         right = torch.stack([forward[:, 1], -forward[:, 0]], dim=1)
         lateral = ((frame.racket_centre[:, :2] - frame.root_pos[:, :2]) * right).sum(-1).numpy()
         dominant = 1.0 if self.character.humanoid.handedness == "right" else -1.0
-        return np.where(lateral * dominant >= 0.0, "forehand", "backhand")
+        stroke = np.where(lateral * dominant >= 0.0, "forehand", "backhand")
+        return np.where(self.pick >= self.launcher_balls, "serve", stroke)
 
     def _fallen(self, frame: CharacterFrame) -> np.ndarray:
         root = frame.root_pos.numpy()

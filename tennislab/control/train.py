@@ -50,6 +50,8 @@ class TrainArgs:
     num_envs: int = 256
     launch_pool: int = 2048
     """distinct incoming balls drawn from the launcher at the start"""
+    serve_fraction: float = 0.0
+    """share of episodes that start with a serve (pre-serve pose, ball tossed; TaskConfig.serve_fraction)"""
     learning_rate: Optional[float] = None
     """None: the stage's (STAGE_PPO)"""
     action_std: Optional[float] = None
@@ -61,7 +63,7 @@ class TrainArgs:
 
 
 def make_task(args: TrainArgs) -> TaskConfig:
-    return stage_task(args.stage, num_envs=args.num_envs, launch_pool=args.launch_pool, seed=args.seed)
+    return stage_task(args.stage, num_envs=args.num_envs, launch_pool=args.launch_pool, serve_fraction=args.serve_fraction, seed=args.seed)
 
 
 def run(args: TrainArgs) -> dict:

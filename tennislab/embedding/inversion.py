@@ -42,27 +42,13 @@ def fit_latents(embedding: MotionEmbedding, target: Tensor, iterations: int = 20
         raise ValueError(f"target must be (B, T+1 >= 2, {POSE_DIM}) features, got {tuple(target.shape)}")
     model, norm = embedding.model, embedding.normalizer
     wanted = norm.normalize(target.float())
-    root_scale = norm.std[:2]
     condition = wanted[:, 0]
     latents, decoded = [], []
     for t in range(1, wanted.shape[1]):
-        goal = wanted[:, t]
+        z = best_latent(embedding, condition, wanted[:, t], iterations, lr, root_weight, latent_clip)
         with torch.no_grad():
-            z0, _ = model.encode(goal, condition)
-        z = z0.clamp(-latent_clip, latent_clip).requires_grad_(True)
-        opt = torch.optim.Adam([z], lr=lr)
-        with torch.enable_grad():
-            for _ in range(iterations):
-                diff = model.decode(z, condition)[:, :POSE_DIM] - goal
-                loss = diff.pow(2).mean(-1) + root_weight * (diff[:, :2] * root_scale).pow(2).sum(-1)
-                opt.zero_grad()
-                loss.sum().backward()
-                opt.step()
-                with torch.no_grad():
-                    z.clamp_(-latent_clip, latent_clip)
-        with torch.no_grad():
-            condition = model.decode(z.detach(), condition)[:, :POSE_DIM]
-        latents.append(z.detach())
+            condition = model.decode(z, condition)[:, :POSE_DIM]
+        latents.append(z)
         decoded.append(condition)
     features = norm.denormalize(torch.stack(decoded, dim=1))
     truth = target[:, 1:].float()
@@ -72,3 +58,24 @@ def fit_latents(embedding: MotionEmbedding, target: Tensor, iterations: int = 20
         root_error_m=(features[..., :3] - truth[..., :3]).norm(dim=-1),
         joint_error_m=(joints(features) - joints(truth)).norm(dim=-1).mean(-1),
     )
+
+
+def best_latent(embedding: MotionEmbedding, condition: Tensor, goal: Tensor, iterations: int = 20, lr: float = 0.05,
+                root_weight: float = 10.0, latent_clip: float = 4.0) -> Tensor:
+    """(B, latent_dim) latents whose frames decoded from `condition` come nearest `goal` (both
+    (B, 288), normalised): the encoder's mean, refined by Adam (see the module docstring)."""
+    model, root_scale = embedding.model, embedding.normalizer.std[:2]
+    with torch.no_grad():
+        z0, _ = model.encode(goal, condition)
+    z = z0.clamp(-latent_clip, latent_clip).requires_grad_(True)
+    opt = torch.optim.Adam([z], lr=lr)
+    with torch.enable_grad():
+        for _ in range(iterations):
+            diff = model.decode(z, condition)[:, :POSE_DIM] - goal
+            loss = diff.pow(2).mean(-1) + root_weight * (diff[:, :2] * root_scale).pow(2).sum(-1)
+            opt.zero_grad()
+            loss.sum().backward()
+            opt.step()
+            with torch.no_grad():
+                z.clamp_(-latent_clip, latent_clip)
+    return z.detach()

@@ -67,11 +67,11 @@ def session_frames(controller: Controller, balls: int) -> int:
 def protocol_task(controller: Controller, num_envs: int, balls: int, seed: int, world: str = "kinematic",
                   tracker: Path = Path("models/imitation/policy.pt")):
     """The training task turned into evaluation sessions: stage 3 targets, 15 balls, the player in a
-    ready pose where it stood in the MVAE's data (behind the centre of the baseline)."""
+    ready pose where it stood in the MVAE's data (behind the centre of the baseline), no serves."""
     return dataclasses.replace(
         controller.task, stage=3, num_envs=num_envs, max_balls=balls, episode_frames=session_frames(controller, balls),
         start_x=(0.0, 0.0), start_y=(0.0, 0.0), stagger_episodes=False, terminate_on_fall=False, seed=seed,
-        world=world, tracker=str(tracker),
+        world=world, tracker=str(tracker), serve_fraction=0.0,
     )
 
 

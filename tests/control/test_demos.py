@@ -17,7 +17,7 @@ def test_a_moved_launcher_ball_meets_the_racket_halfway_through_the_contact_step
     contact, point = 60, np.array([0.6, -11.8, 0.95])
     racket = torch.as_tensor(np.tile(point, (90, 1)))[None]
     racket[0, contact] += torch.tensor([0.0, 0.2, 0.0], dtype=torch.float64)  # the head swings forward through the step
-    expert = Expert(start=torch.zeros(1, 288), actions=torch.zeros(1, 89, 35), valid=torch.ones(1, 89, dtype=torch.bool),
+    expert = Expert(start=torch.zeros(1, 288), target=torch.zeros(1, 90, 288), actions=torch.zeros(1, 89, 35), valid=torch.ones(1, 89, dtype=torch.bool),
                     racket=racket.float(), contacts=[[contact]], root_error_m=0.0)
     moved, schedule, missing = meeting_balls(pool, flight, 30.0, 12, expert, MeetingRules(), 3.5, flight.params.radius_m)
     assert missing == 0 and len(moved.pos) == 1
@@ -40,10 +40,11 @@ def test_pretrain_clones_demonstrations_into_a_playable_checkpoint(tmp_path):
 
     out = tmp_path / "bc"
     summary = run(PretrainArgs(out=out, style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=90, fit_iterations=3,
-                               epochs=2, launch_pool=512, progress_bar=False))
+                               epochs=2, dagger_rounds=1, dagger_epochs=1, launch_pool=512, progress_bar=False))
     demos = summary["demonstrations"]
     assert demos["balls_met"] >= 1 and demos["expert_hit_rate"] >= 0.8, demos
-    assert np.isfinite(summary["clone"]["train_action_mse"])
+    assert np.isfinite(summary["clone"][-1]["train_action_mse"]) and summary["clone"][-1]["round"] == 1
+    assert 0.0 <= demos["cloned_policy_hit_rate"] <= 1.0
     controller = Controller.load(out / "latest.pt")
     obs_size = controller.actor.obs_normalizer.mean.shape[0] if hasattr(controller.actor, "obs_normalizer") else 336
     action = controller.act(torch.zeros(3, obs_size))
