@@ -66,6 +66,8 @@ class SimulatedBody:
     def step(self, target: CharacterFrame) -> CharacterFrame:
         """One control step of physics toward `target`; the simulated frame (its phase is the target's)."""
         self.tracker.act(self.sim.get_state(), target.root_pos.double(), target.rotations.double(), self.ctrl)
+        unreadable = ~np.isfinite(self.ctrl).all(1)
+        self.ctrl[unreadable] = 0.0  # the tracker met a state it cannot read: no torque this step, reset below
         info = self.sim.step(self.ctrl)
         self.unstable += int(info.unstable.sum())
         state = self.sim.get_state()
@@ -75,4 +77,9 @@ class SimulatedBody:
         angles = torch.as_tensor(state.qpos[:, self.layout.hinge_qpos_adr], dtype=torch.float32).reshape(len(root), -1, 3)
         rotations = joint_angles_to_rotations(quat, angles)
         self.frame = self.character.body_frame(root, rotations, target.phase, self.frame)
+        # NaN guard: a body whose state or features stopped being finite starts again on its target.
+        broken = unreadable | ~torch.isfinite(self.frame.features).all(1).numpy()
+        if broken.any():
+            self.unstable += int(broken.sum())
+            self.reset(broken)
         return self.frame

@@ -1,0 +1,32 @@
+import numpy as np
+import torch
+
+from tennislab.control.env import TennisEnv, stage_task
+
+TRACKER = "models/imitation/policy.pt"
+
+
+def test_the_physics_world_plays_the_simulated_body_and_restarts_a_broken_one(embedding, monkeypatch):
+    from pathlib import Path
+
+    tracker = Path(__file__).resolve().parents[2] / TRACKER
+    env = TennisEnv(embedding, stage_task(1, num_envs=2, launch_pool=8, world="physics", tracker=str(tracker), stagger_episodes=False))
+    body = env.body
+    for _ in range(3):
+        obs, *_ = env.step(torch.zeros(2, env.num_actions))
+    assert torch.isfinite(obs).all()
+    # the observed player is the simulated body, not the kinematic target
+    assert not torch.equal(env.player_frame.root_pos, env.character.frame.root_pos)
+    real_act = body.tracker.act
+
+    def unreadable(state, root, rot, ctrl):
+        real_act(state, root, rot, ctrl)
+        ctrl[0] = np.nan
+
+    monkeypatch.setattr(body.tracker, "act", unreadable)
+    before = body.unstable
+    obs, *_ = env.step(torch.zeros(2, env.num_actions))
+    assert torch.isfinite(obs).all() and body.unstable > before
+    # the broken body starts again on its kinematic target; the other plays on
+    assert torch.allclose(env.player_frame.root_pos[0], env.character.frame.root_pos[0], atol=1e-5)
+    assert not torch.allclose(env.player_frame.root_pos[1], env.character.frame.root_pos[1], atol=1e-5)
