@@ -3,7 +3,7 @@
 A controller acts through latents, so motion that no latent sequence reaches is motion no
 controller can play. `fit_latents` finds, frame by frame, the latent whose decoded frame comes
 nearest the wanted one, decoding each from the previous *decoded* frame (as a controller's
-rollout does, so errors must be corrected, not just avoided). The encoder's mean starts a few
+rollout does, bounded as it is, so errors must be corrected, not just avoided). The encoder's mean starts a few
 Adam steps on the decoder's error, with the root's court position weighted in metres: in
 normalised units a root a metre off costs little next to the other 285 features, yet it decides
 where the racket is. Uses: the MVAE's reach metric (quality.latent_reach) and the high-level
@@ -17,7 +17,7 @@ import dataclasses
 import torch
 
 from tennislab.embedding.features import JOINT_POS, NUM_BODY, POSE_DIM
-from tennislab.embedding.rollout import MotionEmbedding
+from tennislab.embedding.rollout import MotionEmbedding, bounded_condition
 
 Tensor = torch.Tensor
 
@@ -47,7 +47,7 @@ def fit_latents(embedding: MotionEmbedding, target: Tensor, iterations: int = 20
     for t in range(1, wanted.shape[1]):
         z = best_latent(embedding, condition, wanted[:, t], iterations, lr, root_weight, latent_clip)
         with torch.no_grad():
-            condition = model.decode(z, condition)[:, :POSE_DIM]
+            condition = bounded_condition(model.decode(z, condition)[:, :POSE_DIM])
         latents.append(z)
         decoded.append(condition)
     features = norm.denormalize(torch.stack(decoded, dim=1))

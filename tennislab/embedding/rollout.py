@@ -135,7 +135,7 @@ class Rollout:
         if z.shape != (self.batch_size, self.embedding.latent_dim):
             raise ValueError(f"latents must be ({self.batch_size}, {self.embedding.latent_dim}), got {tuple(z.shape)}")
         out = self.embedding.model.decode(z.float(), self.condition)
-        self.condition = out[:, :POSE_DIM]
+        self.condition = bounded_condition(out[:, :POSE_DIM])
         features = self.embedding.normalizer.denormalize(self.condition)
         phase = torch.remainder(torch.atan2(out[:, POSE_DIM], out[:, POSE_DIM + 1]), TWO_PI)
         frame = DecodedFrame(features=features, phase=phase)
@@ -145,6 +145,19 @@ class Rollout:
         else:
             self.root = features[:, :3]
         return frame
+
+
+CONDITION_BOUND = 6.0
+"""normalised features fed back into the decoder are clipped to +- this many data standard
+deviations (the root's court x, y excepted: a player may stand anywhere). The training frames lie
+within it; past it the decoder extrapolates, and fed back, an extrapolated frame can grow without
+end (measured: one of four 30 s random-latent rollouts of the plane-invariant rh1 MVAE reached
+1e8 m before this bound)."""
+
+
+def bounded_condition(frame: Tensor) -> Tensor:
+    """A decoded normalised frame (B, 288) made safe to condition the next decode on."""
+    return torch.cat([frame[:, :2], frame[:, 2:].clamp(-CONDITION_BOUND, CONDITION_BOUND)], dim=1)
 
 
 LATENT_CORRELATION = 0.95

@@ -108,3 +108,15 @@ def test_random_latents_stay_on_the_prior_with_the_asked_correlation():
         assert abs(lag1 - c) < 0.03
     with pytest.raises(UserError):
         random_latents(10, 1, 4, g, 1.0)
+
+
+def test_fed_back_frames_are_bounded_except_the_court_position():
+    import torch
+
+    from tennislab.embedding.rollout import CONDITION_BOUND, bounded_condition
+
+    frame = torch.full((2, 288), 100.0)
+    frame[1] = -3.0
+    out = bounded_condition(frame)
+    assert (out[0, :2] == 100.0).all() and (out[0, 2:] == CONDITION_BOUND).all()
+    assert torch.equal(out[1], frame[1])
