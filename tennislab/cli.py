@@ -46,7 +46,7 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
         "train": ("tennislab.imitation.train:run", "PPO-train the physics tracker (stage pretrain on mocap, finetune on tennis); resumable"),
         "correct": ("tennislab.imitation.correct:run", "run a policy on every clip of a dataset; write the simulated motion (source=corrected)"),
     }),
-    "rally": ("tennislab.eval.rally:run", "the main job: two shipped controllers play rallies; MP4 of court 0's rallies, rally summary printed"),
+    "rally": ("tennislab.eval.rally:run", "the main job: two shipped controllers play rallies; MP4 of the busiest court's rallies, rally summary printed"),
     "eval": ("tennislab.eval.protocol:run", "the paper's protocol: sessions of 15 random balls; hit rate, bounce-in, bounce error quantiles, motion quality, plots"),
     "control": ("high-level tennis controller: pretrain, train", {
         "pretrain": ("tennislab.control.demos:run", "behaviour-clone the high-level policy from generated rallies replayed through the MVAE, with balls that meet their contacts"),

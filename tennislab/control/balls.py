@@ -142,10 +142,12 @@ class BallRound:
         """Rallies: the balls of `mask` were just returned; they now come to the other player
         (`hitter` (k,): that player's index), whose target and wanted spin are given."""
         self._close(self.pending, mask)
+        fresh = ShotTable.empty(int(mask.sum())).columns
         for k, v in self.shots.columns.items():
             self.pending.columns[k][mask] = v[mask]
+            v[mask] = fresh[k]  # the receiver's row starts empty: nothing of the hitter's shot carries over
         self.side[mask] = -self.side[mask]
-        self._open(mask, target, target_topspin, root_xy, self.shots["session"][mask], hitter)
+        self._open(mask, target, target_topspin, root_xy, self.pending["session"][mask], hitter)
 
     def clear(self, mask: np.ndarray) -> None:
         """Episode reset: close the shots, nothing in play."""

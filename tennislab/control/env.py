@@ -329,12 +329,7 @@ class TennisEnv:
         self.balls.estimate_returns(hit_any)
 
     def _stroke(self, frame: CharacterFrame) -> np.ndarray:
-        """forehand where the racket is on the dominant side of the body's heading, else backhand."""
-        forward = quat_apply(frame.rotations[:, 0], torch.tensor([0.0, 1.0, 0.0]).expand(self.num_envs, 3))
-        right = torch.stack([forward[:, 1], -forward[:, 0]], dim=1)
-        lateral = ((frame.racket_centre[:, :2] - frame.root_pos[:, :2]) * right).sum(-1).numpy()
-        dominant = 1.0 if self.character.humanoid.handedness == "right" else -1.0
-        stroke = np.where(lateral * dominant >= 0.0, "forehand", "backhand")
+        stroke = stroke_side(frame, self.character.humanoid.handedness)
         return np.where(self.pick >= self.launcher_balls, "serve", stroke)
 
     def _fallen(self, frame: CharacterFrame) -> np.ndarray:
@@ -399,6 +394,17 @@ class TennisEnv:
             phase=np.stack(rec["phase"])[:, env][None], ball_pos=np.stack(rec["ball"])[:, env], shots=shots,
             kind="session", surface=self.cfg.surface,
         )
+
+
+def stroke_side(frame: CharacterFrame, handedness: str) -> np.ndarray:
+    """(N,) "forehand" where the racket is on the dominant side of the body's heading, else
+    "backhand" (any frame: the test is within each player's own)."""
+    n = frame.root_pos.shape[0]
+    forward = quat_apply(frame.rotations[:, 0], torch.tensor([0.0, 1.0, 0.0]).expand(n, 3))
+    right = torch.stack([forward[:, 1], -forward[:, 0]], dim=1)
+    lateral = ((frame.racket_centre[:, :2] - frame.root_pos[:, :2]) * right).sum(-1).numpy()
+    dominant = 1.0 if handedness == "right" else -1.0
+    return np.where(lateral * dominant >= 0.0, "forehand", "backhand")
 
 
 def launch_tracks(pool, flight, fps: float, seconds: float, substeps: int) -> np.ndarray:

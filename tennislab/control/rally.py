@@ -19,7 +19,7 @@ from tqdm import tqdm
 
 from tennislab.control.balls import IDLE, INCOMING, BallRound
 from tennislab.control.character import CharacterFrame, KinematicCharacter
-from tennislab.control.env import build_observation
+from tennislab.control.env import build_observation, stroke_side
 from tennislab.control.policy import Controller
 from tennislab.court.geometry import in_singles
 from tennislab.errors import UserError
@@ -181,7 +181,8 @@ class Rally:
         quats = np.where(far, heads[1][1], heads[0][1])
         roots = [to_court(p.frame.root_pos.double().numpy(), side) for p, side in zip(self.players, (-1, 1))]
         root_xy = np.where(far, roots[1], roots[0])[:, :2]
-        stroke = np.full(self.cfg.rallies, "")
+        strokes = [stroke_side(p.frame, p.humanoid.handedness) for p in self.players]
+        stroke = np.where(far[:, 0], strokes[1], strokes[0])
         hit_any = np.zeros(self.cfg.rallies, bool)
         for j in range(k):
             hit_now = self.balls.step((centres[j], quats[j]), (centres[j + 1], quats[j + 1]), 1.0 / (self.fps * k), root_xy, stroke)

@@ -2,8 +2,9 @@
 
 With no arguments it plays rallies between the shipped right-handed one-handed (near) and
 left-handed two-handed (far) players on a hard court, 8 courts at once with 4 rallies each (the
-ball machine feeds each rally's first ball to the near player), renders court 0's rallies from the
-broadcast camera to out/rally/rally.mp4 and prints the rally summary (lengths, who missed, how).
+ball machine feeds each rally's first ball to the near player), renders the rallies of the court
+with the most hits from the broadcast camera to out/rally/rally.mp4 and prints the rally summary
+(lengths, who missed, how).
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import dataclasses
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from tennislab.config import write_resolved_config
@@ -28,12 +30,12 @@ class RallyArgs:
     far: str = "lh2"
     """far player: a shipped style or a controller checkpoint path"""
     out: Path = Path("out/rally")
-    """rally.mp4 and rally_000.npz (court 0's rallies), shots.npz (every rally), summary.json, report.md, config.json"""
+    """rally.mp4 and rally.npz (the rendered court's rallies), shots.npz (every rally), summary.json, report.md, config.json"""
     courts: int = 8
     """courts played at once"""
     points: int = 4
-    """rallies per court, one after another (the ball machine feeds the next when one ends);
-    court 0's are rendered"""
+    """rallies per court, one after another (the ball machine feeds the next when one ends); the
+    court with the most hits is rendered"""
     max_shots: int = 40
     max_seconds: float = 40.0
     surface: str = "hard"
@@ -64,10 +66,11 @@ def run(args: RallyArgs) -> dict:
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed))
     shots = rally.play()
-    record = rally.record(0, shots)
+    court = busiest_court(shots, args.courts, args.points)
+    record = rally.record(court, shots)
     summary = {"near": near.style, "far": far.style, "rallies": summarize_rallies(shots)}
     args.out.mkdir(parents=True, exist_ok=True)
-    record.save(args.out / "rally_000.npz")
+    record.save(args.out / "rally.npz")
     save_shots(shots, args.out / "shots.npz")
     if args.video:
         from tennislab.eval.render import render_record
@@ -79,8 +82,18 @@ def run(args: RallyArgs) -> dict:
     write_json(args.out / "summary.json", summary)
     write_report({"rallies": summary["rallies"]}, args.out / "report.md", title=f"Rallies: {near.style} (near) vs {far.style} (far)")
     write_resolved_config(args, args.out)
+    summary["rendered_court"] = court
     print(_describe(summary, record.shots, args.out))
     return summary
+
+
+def busiest_court(shots, courts: int, points: int) -> int:
+    """The court whose rallies had the most hits (the most shots on a tie; the first on a tie of
+    both): the one worth watching."""
+    court = shots["session"] // points
+    hits = np.bincount(court[shots["hit"]], minlength=courts)
+    played = np.bincount(court, minlength=courts)
+    return int(np.lexsort((np.arange(courts), -played[:courts], -hits[:courts]))[0])
 
 
 def _describe(summary: dict, first: "object", out: Path) -> str:
@@ -90,6 +103,6 @@ def _describe(summary: dict, first: "object", out: Path) -> str:
         if key in r.get("length", {}):
             lines.append(f"  rally length {key}: {r['length'][key]}")
     hits = int(first["hit"].sum())
-    lines.append(f"  rendered court: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
+    lines.append(f"  rendered court {summary['rendered_court']}: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
     lines.append(f"  wrote {out}/ in {summary['wall_s']} s")
     return "\n".join(lines)

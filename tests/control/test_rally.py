@@ -37,7 +37,7 @@ def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
                  "--out", str(out), "--width", "160", "--height", "90"])
     assert code == 0
     assert "rallies" in capsys.readouterr().out
-    for name in ("rally.mp4", "rally_000.npz", "shots.npz", "summary.json", "report.md", "config.json"):
+    for name in ("rally.mp4", "rally.npz", "shots.npz", "summary.json", "report.md", "config.json"):
         assert (out / name).is_file(), name
     assert main(["rally", "--near", "nobody"]) == 2
 
@@ -61,6 +61,21 @@ def test_a_return_is_handed_to_the_other_player_with_a_target_in_the_hitters_opp
             break
     assert rally.receiver[0] == 1 and rally.balls.side[0] == 1 and rally.shots_played[0] == 1
     assert rally.balls.pending["hit"][0] and rally.balls.pending["hitter"][0] == 0
+    assert rally.balls.pending["stroke"][0] in ("forehand", "backhand")
     assert rally.balls.shots["hitter"][0] == 1 and rally.balls.state[0] == INCOMING
+    assert not rally.balls.shots["hit"][0] and rally.balls.shots["hit_frame"][0] == -1, "the receiver's row starts empty"
+    assert rally.balls.shots["session"][0] == rally.balls.pending["session"][0] >= 0, "in the same rally"
     assert rally.balls.shots["target"][0, 1] < 0, "the far player aims at the near half"
     assert rally.target_own[1, 0, 1] > 0, "which, in its own frame, is the half in front of it"
+
+
+def test_the_busiest_court_is_the_one_with_the_most_hits_then_shots():
+    from tennislab.eval.rally import busiest_court
+    from tennislab.eval.record import ShotTable
+
+    shots = ShotTable.empty(6)
+    shots.columns["session"][:] = [0, 1, 2, 3, 5, 5]  # two points per court: courts 0, 0, 1, 1, 2, 2
+    shots.columns["hit"][:] = [False, False, True, False, False, True]
+    assert busiest_court(shots, 3, 2) == 1  # courts 1 and 2 both hit once; court 1 comes first
+    shots.columns["hit"][:] = False
+    assert busiest_court(shots, 3, 2) == 0
