@@ -300,7 +300,8 @@ def play(env: DemonstrationEnv, expert: Expert) -> Played:
 
 
 def dagger_round(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig, expert: Expert, pool: Launch,
-                 schedule: BallSchedule, beta: float, iterations: int, generator: torch.Generator) -> tuple[Played, torch.Tensor, float]:
+                 schedule: BallSchedule, beta: float, iterations: int, generator: torch.Generator,
+                 progress: bool = False) -> tuple[Played, torch.Tensor, float]:
     """The actor plays the demonstrations, each step overruled by the expert with probability
     `beta`; returns what was seen (observations, rewards), the expert's label for every visited
     state (the latent that best takes the character from where it is toward the clip's next
@@ -310,7 +311,7 @@ def dagger_round(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig,
     actor.eval()
     latent = embedding.latent_dim
     obs, seen, labels, rewards = env.observe(), [], [], []
-    for t in range(expert.actions.shape[1]):
+    for t in tqdm(range(expert.actions.shape[1]), desc=f"dagger (expert {beta:.2f})", unit="frame", disable=not progress):
         z = best_latent(embedding, env.character.rollout.condition, embedding.normalizer.normalize(expert.target[:, t + 1]),
                         iterations, latent_clip=task.character.latent_clip)
         label = torch.cat([z, expert.actions[:, t, latent:]], -1)
@@ -426,7 +427,8 @@ def run(args: PretrainArgs) -> dict:
     generator = torch.Generator().manual_seed(args.seed)
     for r in range(args.dagger_rounds):
         beta = 0.5 ** (r + 1)
-        seen, labels, hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, beta, args.fit_iterations, generator)
+        seen, labels, hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, beta, args.fit_iterations, generator,
+                                              args.progress_bar)
         obs = torch.cat([obs, seen.obs[mask]])
         actions = torch.cat([actions, labels[mask]])
         rets = torch.cat([rets, discounted(seen.reward, mask, ppo.gamma)[mask]])
