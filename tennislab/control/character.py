@@ -123,6 +123,9 @@ class KinematicCharacter:
         limits = _hinge_limits(self.humanoid)
         names = [f"{side}_Wrist_y", f"{side}_Wrist_z", f"{side}_Elbow_x"]
         self.correction_axes = torch.tensor([1, 2, 0])
+        self.corrected_joints = torch.tensor([self.wrist, self.elbow])
+        self.correction_rows = torch.tensor([0, 0, 1])
+        """correction i sets axis correction_axes[i] of joint corrected_joints[correction_rows[i]]"""
         full = (-math.pi, math.pi)
         self.correction_lo = torch.tensor([limits.get(n, full)[0] for n in names])
         self.correction_hi = torch.tensor([limits.get(n, full)[1] for n in names])
@@ -166,16 +169,24 @@ class KinematicCharacter:
 
     def apply_corrections(self, rotations: Tensor, corrections: Tensor) -> Tensor:
         """The swing arm's wrist (two angles) and elbow twist from the action, within joint limits."""
-        joints = torch.tensor([self.wrist, self.elbow])
+        joints, rows = self.corrected_joints, self.correction_rows
         angles = quat_to_euler_xyz(rotations[:, joints])
-        rows = torch.tensor([0, 0, 1])
         given = corrections * self.cfg.correction_scale
         if self.cfg.corrections == "offset":
             given = angles[:, rows, self.correction_axes] + given
-        angles[:, rows, self.correction_axes] = torch.maximum(torch.minimum(given, self.correction_hi), self.correction_lo)
+        angles[:, rows, self.correction_axes] = self._within_limits(given)
         out = rotations.clone()
         out[:, joints] = euler_xyz_to_quat(angles)
         return out
+
+    def corrections_of(self, rotations: Tensor) -> Tensor:
+        """(..., 3) the "overwrite" corrections that reproduce the swing arm's angles of local
+        rotations (..., 24, 4), within joint limits (the demonstrations' actions)."""
+        angles = quat_to_euler_xyz(rotations[..., self.corrected_joints, :])[..., self.correction_rows, self.correction_axes]
+        return self._within_limits(angles) / self.cfg.correction_scale
+
+    def _within_limits(self, angles: Tensor) -> Tensor:
+        return torch.maximum(torch.minimum(angles, self.correction_hi), self.correction_lo)
 
     def _finish(self, root: Tensor, rotations: Tensor, phase: Tensor, features: Optional[Tensor],
                 ball_pos: Optional[Tensor]) -> CharacterFrame:

@@ -41,7 +41,6 @@ from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import joint_offsets
 from tennislab.io import write_json
-from tennislab.kinematics.rotations import quat_to_euler_xyz
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.generator import generate_clips
 from tennislab.physics.launcher import Launch, sample_launches
@@ -115,15 +114,6 @@ class Expert:
     """mean distance of the replayed root from the clip's"""
 
 
-def correction_angles(env_character, rotations: torch.Tensor) -> torch.Tensor:
-    """(..., 3) the corrections ("overwrite" actions) that reproduce the wrist and elbow angles of
-    local rotations (..., 24, 4)."""
-    c = env_character
-    joints = torch.tensor([c.wrist, c.elbow])
-    angles = quat_to_euler_xyz(rotations[..., joints, :])[..., torch.tensor([0, 0, 1]), c.correction_axes]
-    return torch.maximum(torch.minimum(angles, c.correction_hi), c.correction_lo) / c.cfg.correction_scale
-
-
 def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[MotionClip], iterations: int, batch: int,
                    progress: bool = True) -> Expert:
     """Latents and corrections that replay `clips` (each at least 3 frames), and the racket path they give."""
@@ -153,7 +143,7 @@ def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[Mot
         root_err.append(fit.root_error_m[valid[i:i + batch]])
     latents = torch.cat(latents)
     character = KinematicCharacter(embedding, len(clips), task.character)
-    corrections = correction_angles(character, rots)
+    corrections = character.corrections_of(rots)
     character.reset(torch.arange(len(clips)), feats[:, 0])
     racket = [character.frame.racket_centre.clone()]
     for t in range(latents.shape[1]):
@@ -203,14 +193,14 @@ def meeting_balls(pool: Launch, flight, fps: float, substeps: int, expert: Exper
     rows: list[tuple[int, int, int, np.ndarray]] = []  # (clip, launch frame, pool row, shift)
     missing = 0
     racket = expert.racket.double().numpy()
+    mid_step = half[:, h]  # (P, H/2, 3) every ball in the middle of each control step
     for b, frames in enumerate(expert.contacts):
         earliest = 1
         for k in frames:
             meet = 0.5 * (racket[b, k - 1] + racket[b, k])
-            z = half[:, h, 2]
             launch = k - (h + 1) // 2
-            ok = after & (np.abs(z - meet[2]) < rules.height_tolerance_m) & (launch[None] >= earliest)
-            shift = meet[None, None, :2] - half[:, h, :2]
+            ok = after & (np.abs(mid_step[..., 2] - meet[2]) < rules.height_tolerance_m) & (launch[None] >= earliest)
+            shift = meet[None, None, :2] - mid_step[..., :2]
             ok &= (np.abs(shift[..., 0]) <= rules.max_shift_x_m) & (np.abs(shift[..., 1]) <= rules.max_shift_y_m)
             p_idx, h_idx = np.nonzero(ok)
             if len(p_idx):
@@ -418,7 +408,8 @@ def run(args: PretrainArgs) -> dict:
     held = torch.as_tensor(np.random.default_rng(args.seed).random(len(clips)) < args.held_out_fraction)
     mask = expert.valid
     obs, actions, rets = played.obs[mask], expert.actions[mask], returns[mask]
-    held_out = held[:, None].expand_as(mask)[mask]
+    held_rows = held[:, None].expand_as(mask)[mask]  # per labelled state: is its clip held out (every round alike)
+    held_out = held_rows
     net_task = stage_task(3)
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out,
                       meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
@@ -434,7 +425,7 @@ def run(args: PretrainArgs) -> dict:
         rets = torch.cat([rets, discounted(seen.reward, mask, ppo.gamma)[mask]])
         new_rows = torch.zeros(len(obs), dtype=torch.bool)
         new_rows[-int(mask.sum()):] = True
-        held_out = torch.cat([held_out, held[:, None].expand_as(mask)[mask]])
+        held_out = torch.cat([held_out, held_rows])
         losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows)
                       | {"round": r + 1, "expert_share": beta, "played_hit_rate": hit_rate})
     _, _, own_hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, 0.0, 1, generator)

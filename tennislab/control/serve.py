@@ -60,6 +60,7 @@ def serve_starts(embedding: MotionEmbedding, flight, physics_hz: int, count: int
     fps = embedding.fps
     lead = int(round(TOSS_LEAD_S * fps))
     offsets = joint_offsets(embedding.shape)
+    offsets_t = torch.as_tensor(offsets, dtype=torch.float32)
     free_hand = JOINT_INDEX["L_Hand" if embedding.handedness == "right" else "R_Hand"]
     feats, hands, contacts, frames = [], [], [], []
     for attempt in range(8):  # about one point in two is a serve, one point ~10 s
@@ -70,7 +71,7 @@ def serve_starts(embedding: MotionEmbedding, flight, physics_hz: int, count: int
             s = serve.frame - lead
             root = torch.as_tensor(clip.root_pos[s - 1:s + 2], dtype=torch.float32)
             rot = torch.as_tensor(clip.rotations[s - 1:s + 2], dtype=torch.float32)
-            feats.append(pose_features(root, rot, torch.as_tensor(offsets, dtype=torch.float32), fps)[0])
+            feats.append(pose_features(root, rot, offsets_t, fps)[0])
             positions, _ = forward_kinematics(root[2:3], rot[2:3], offsets)
             hands.append(positions[0, free_hand].double().numpy())
             contacts.append(np.asarray(serve.position, float))

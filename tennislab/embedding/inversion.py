@@ -2,11 +2,11 @@
 
 A controller acts through latents, so motion that no latent sequence reaches is motion no
 controller can play. `fit_latents` finds, frame by frame, the latent whose decoded frame comes
-nearest the wanted one, decoding each from the previous *decoded* frame (as a controller's
-rollout does, bounded as it is, so errors must be corrected, not just avoided). The encoder's mean starts a few
-Adam steps on the decoder's error, with the root's court position weighted in metres: in
-normalised units a root a metre off costs little next to the other 285 features, yet it decides
-where the racket is. Uses: the MVAE's reach metric (quality.latent_reach) and the high-level
+nearest the wanted one, decoding each from the previous *decoded* frame, bounded as a
+controller's rollout bounds it (so errors must be corrected, not just avoided). The encoder's
+mean starts a few Adam steps on the decoder's error, with the root's court position weighted in
+metres: in normalised units a root a metre off costs little next to the other 285 features, yet
+it decides where the racket is. Uses: the MVAE's reach metric (quality.latent_reach) and the high-level
 controller's demonstrations (tennislab.control.demos).
 """
 
