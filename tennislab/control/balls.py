@@ -15,9 +15,11 @@ from __future__ import annotations
 import dataclasses
 
 import numpy as np
+import torch
 
 from tennislab.court.geometry import in_singles
 from tennislab.eval.record import ShotTable
+from tennislab.kinematics.rotations import quat_slerp
 from tennislab.physics.forecast import forecast_shot
 from tennislab.physics.racket import RacketHead, swept_racket_hit
 from tennislab.physics.world import BOUNCE, BallFlight
@@ -58,6 +60,17 @@ def spin_rps(vel: np.ndarray, spin: np.ndarray) -> np.ndarray:
 ESTIMATE_HZ = 120.0
 """RK4 rate of the bounce estimate at contact: within 1e-9 m of 1 kHz over a groundstroke's flight
 (tennislab.sim.world.ball_flight), for a ninth of the cost"""
+
+
+def swept_heads(c0, q0, c1, q1, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """The racket head between two control frames (centres (N, 3) and wxyz quaternions (N, 4) at
+    each end) at the substeps' ends: (k+1, N, 3) centres along the line and (k+1, N, 4)
+    orientations turning at a constant rate, float64."""
+    c0, c1, q0, q1 = (torch.as_tensor(np.asarray(v), dtype=torch.float64) for v in (c0, c1, q0, q1))
+    s = torch.arange(substeps + 1, dtype=torch.float64)[:, None] / substeps
+    centres = c0 + (c1 - c0) * s[..., None]
+    quats = quat_slerp(q0.expand(substeps + 1, -1, -1), q1.expand(substeps + 1, -1, -1), s.expand(substeps + 1, len(c0)))
+    return centres.numpy(), quats.numpy()
 
 
 class BallRound:
@@ -208,6 +221,15 @@ class BallRound:
         self.linger_s[lingering] += dt
         self.state[lingering & (self.linger_s > self.rules.linger_s)] = IDLE
         return hit_now
+
+    def fly_frame(self, centres: np.ndarray, quats: np.ndarray, dt: float, root_xy: np.ndarray, stroke: np.ndarray) -> np.ndarray:
+        """One control frame: a physics step between each consecutive pair of the head poses
+        `centres` (k+1, N, 3), `quats` (k+1, N, 4) (see `swept_heads`), each of dt seconds;
+        returns which balls were hit in the frame."""
+        hit_any = np.zeros(self.n, bool)
+        for i in range(len(centres) - 1):
+            hit_any |= self.step((centres[i], quats[i]), (centres[i + 1], quats[i + 1]), dt, root_xy, stroke)
+        return hit_any
 
     def _land(self, table: ShotTable, rows: np.ndarray, where: np.ndarray) -> None:
         """Write the first bounce after a return: in the hitter's opponent's court, and its error."""

@@ -32,6 +32,9 @@ import torch
 from tqdm import tqdm
 
 from tennislab.config import to_dict, write_resolved_config
+from tennislab.control.aiming import AimChoice, AimRules, offset_actions, search
+from tennislab.control.balls import BallRound, swept_heads
+from tennislab.control.character import KinematicCharacter
 from tennislab.control.env import TaskConfig, TennisEnv, launch_tracks, stage_task
 from tennislab.control.train import embedding_path
 from tennislab.court.geometry import net_height
@@ -92,6 +95,10 @@ class PretrainArgs:
     launch_pool: int = 4096
     """launcher balls to choose each demonstrated ball from"""
     rules: MeetingRules = dataclasses.field(default_factory=MeetingRules)
+    aim: bool = True
+    """search the corrections and timing at each contact so the return lands in the court
+    (tennislab.control.aiming); off: the clips' own swings, whose returns almost all land out"""
+    aim_rules: AimRules = dataclasses.field(default_factory=AimRules)
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
     """the network of the PPO stages that fine-tune the result"""
@@ -112,12 +119,25 @@ class Expert:
     contacts: list[list[int]]  # per clip: frames (after that many steps) of its groundstroke contacts
     root_error_m: float
     """mean distance of the replayed root from the clip's"""
+    root: Optional[torch.Tensor] = None       # (B, T + 1, 3) the replay's root per frame
+    rotations: Optional[torch.Tensor] = None  # (B, T + 1, 24, 4) and its local rotations
+
+
+def replay(embedding: MotionEmbedding, task: TaskConfig, start: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The kinematic character driven by `actions` (B, T, A) from `start` (B, 288): per frame
+    (0: start) the racket head centre (B, T + 1, 3), the root and the local rotations."""
+    character = KinematicCharacter(embedding, len(start), task.character)
+    character.reset(torch.arange(len(start)), start)
+    latent = embedding.latent_dim
+    frames = [character.frame]
+    for t in range(actions.shape[1]):
+        frames.append(character.step(actions[:, t, :latent], actions[:, t, latent:]))
+    return tuple(torch.stack([getattr(f, name) for f in frames], 1) for name in ("racket_centre", "root_pos", "rotations"))
 
 
 def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[MotionClip], iterations: int, batch: int,
                    progress: bool = True) -> Expert:
     """Latents and corrections that replay `clips` (each at least 3 frames), and the racket path they give."""
-    from tennislab.control.character import KinematicCharacter
 
     if task.character.corrections != "overwrite":
         raise UserError("demonstrations give the corrections as joint angles: use corrections='overwrite'")
@@ -142,17 +162,14 @@ def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[Mot
         latents.append(fit.latents)
         root_err.append(fit.root_error_m[valid[i:i + batch]])
     latents = torch.cat(latents)
-    character = KinematicCharacter(embedding, len(clips), task.character)
-    corrections = character.corrections_of(rots)
-    character.reset(torch.arange(len(clips)), feats[:, 0])
-    racket = [character.frame.racket_centre.clone()]
-    for t in range(latents.shape[1]):
-        racket.append(character.step(latents[:, t], corrections[:, t]).racket_centre.clone())
+    corrections = KinematicCharacter(embedding, 1, task.character).corrections_of(rots)
+    actions = torch.cat([latents, corrections], -1)
+    racket, root, rotations = replay(embedding, task, feats[:, 0], actions)
     # Clip frame c is reached after c - 1 steps (the features start at clip frame 1).
     contacts = [[c.frame - 1 for c in clip.contacts if c.own and c.stroke != "serve" and 2 <= c.frame - 1 < frames - 1]
                 for clip in clips]
-    return Expert(start=feats[:, 0], target=feats, actions=torch.cat([latents, corrections], -1), valid=valid,
-                  racket=torch.stack(racket, 1), contacts=contacts, root_error_m=float(torch.cat(root_err).mean()))
+    return Expert(start=feats[:, 0], target=feats, actions=actions, valid=valid, racket=racket, contacts=contacts,
+                  root_error_m=float(torch.cat(root_err).mean()), root=root, rotations=rotations)
 
 
 # -- balls that meet the demonstrated contacts ----------------------------------------------------
@@ -165,6 +182,7 @@ class BallSchedule:
     ball: np.ndarray
     target: np.ndarray      # (B, K, 2), NaN: drawn by the task
     topspin: np.ndarray     # (B, K)
+    contact: np.ndarray     # (B, K) which of the clip's demonstrated contacts the ball meets (-1: none)
 
 
 def _crossing_height(track: np.ndarray, bounce_frame: np.ndarray, offsets_y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -178,10 +196,12 @@ def _crossing_height(track: np.ndarray, bounce_frame: np.ndarray, offsets_y: np.
     return xs, zs
 
 
-def meeting_balls(pool: Launch, flight, fps: float, substeps: int, expert: Expert, rules: MeetingRules,
-                  max_incoming_s: float, ball_radius: float) -> tuple[Launch, BallSchedule, int]:
-    """Launcher balls moved to meet each demonstrated contact halfway through its control step;
-    returns the moved balls (one per met contact), the schedule, and how many contacts got none."""
+def meeting_balls(pool: Launch, flight, fps: float, substeps: int, racket: np.ndarray, contacts: list[list[int]],
+                  rules: MeetingRules, max_incoming_s: float, ball_radius: float) -> tuple[Launch, BallSchedule, int]:
+    """Launcher balls moved to meet each demonstrated contact (per clip, frames reached after
+    that many steps) halfway through its control step, where the racket head (B, T + 1, 3) per
+    frame is; returns the moved balls (one per met contact), the schedule, and how many contacts
+    got none."""
     if substeps % 2:
         raise UserError("demonstrations need an even number of physics substeps per control frame")
     half = launch_tracks(pool, flight, 2.0 * fps, max_incoming_s, substeps // 2)  # (P, H, 3) at half frames
@@ -190,21 +210,23 @@ def meeting_balls(pool: Launch, flight, fps: float, substeps: int, expert: Exper
     net_x, net_z = _crossing_height(half, bounce_h, -grid)
     h = np.arange(1, half.shape[1], 2)  # odd half frames: the middle of a control step
     after = h[None] > bounce_h[:, None] + 1
-    rows: list[tuple[int, int, int, np.ndarray]] = []  # (clip, launch frame, pool row, shift)
+    rows: list[tuple[int, int, int, np.ndarray, int]] = []  # (clip, launch frame, pool row, shift, contact index)
     missing = 0
-    racket = expert.racket.double().numpy()
+    racket = np.asarray(racket, dtype=np.float64)
     mid_step = half[:, h]  # (P, H/2, 3) every ball in the middle of each control step
-    for b, frames in enumerate(expert.contacts):
+    mid_z = np.where(after, mid_step[..., 2], np.nan)  # only after the bounce
+    for b, frames in enumerate(contacts):
         earliest = 1
-        for k in frames:
+        for j, k in enumerate(frames):
             meet = 0.5 * (racket[b, k - 1] + racket[b, k])
             launch = k - (h + 1) // 2
-            ok = after & (np.abs(mid_step[..., 2] - meet[2]) < rules.height_tolerance_m) & (launch[None] >= earliest)
-            shift = meet[None, None, :2] - mid_step[..., :2]
-            ok &= (np.abs(shift[..., 0]) <= rules.max_shift_x_m) & (np.abs(shift[..., 1]) <= rules.max_shift_y_m)
-            p_idx, h_idx = np.nonzero(ok)
+            cols = np.nonzero(launch >= earliest)[0]
+            p_idx, c_idx = np.nonzero(np.abs(mid_z[:, cols] - meet[2]) < rules.height_tolerance_m)
+            h_idx = cols[c_idx]
+            d = meet[None, :2] - mid_step[p_idx, h_idx, :2]
+            near = (np.abs(d[:, 0]) <= rules.max_shift_x_m) & (np.abs(d[:, 1]) <= rules.max_shift_y_m)
+            p_idx, h_idx, d = p_idx[near], h_idx[near], d[near]
             if len(p_idx):
-                d = shift[p_idx, h_idx]
                 g = np.clip(np.round((d[:, 1] + rules.max_shift_y_m) / (grid[1] - grid[0])).astype(int), 0, len(grid) - 1)
                 top = net_z[p_idx, g] - ball_radius - net_height(net_x[p_idx, g] + d[:, 0])
                 clear = np.isfinite(top) & (top > rules.net_clearance_m)
@@ -213,22 +235,97 @@ def meeting_balls(pool: Launch, flight, fps: float, substeps: int, expert: Exper
                 missing += 1
                 continue
             best = int(np.argmin(np.abs(d).sum(1)))
-            rows.append((b, int(launch[h_idx[best]]), int(p_idx[best]), d[best]))
+            rows.append((b, int(launch[h_idx[best]]), int(p_idx[best]), d[best], j))
             earliest = k + rules.settle_frames
     picks = np.array([r[2] for r in rows], int)
     shifts = np.array([np.r_[r[3], 0.0] for r in rows]).reshape(-1, 3)
     moved = Launch(pos=pool.pos[picks] + shifts, vel=pool.vel[picks].copy(), spin=pool.spin[picks].copy(),
                    bounce_pos=pool.bounce_pos[picks] + shifts, bounce_time=pool.bounce_time[picks].copy(),
                    interval=pool.interval[picks].copy(), acceptance=pool.acceptance)
-    per_clip = np.bincount([r[0] for r in rows], minlength=len(expert.contacts))
+    per_clip = np.bincount([r[0] for r in rows], minlength=len(contacts))
     k_max = max(int(per_clip.max(initial=0)), 1)
-    schedule = BallSchedule(frame=np.full((len(expert.contacts), k_max + 1), NEVER), ball=np.zeros((len(expert.contacts), k_max + 1), int),
-                            target=np.full((len(expert.contacts), k_max + 1, 2), np.nan), topspin=np.ones((len(expert.contacts), k_max + 1), bool))
-    slot = np.zeros(len(expert.contacts), int)
-    for i, (b, frame, _, _) in enumerate(rows):
-        schedule.frame[b, slot[b]], schedule.ball[b, slot[b]] = frame, i
+    b = len(contacts)
+    schedule = BallSchedule(frame=np.full((b, k_max + 1), NEVER), ball=np.zeros((b, k_max + 1), int),
+                            target=np.full((b, k_max + 1, 2), np.nan), topspin=np.ones((b, k_max + 1), bool),
+                            contact=np.full((b, k_max + 1), -1))
+    slot = np.zeros(b, int)
+    for i, (b, frame, _, _, j) in enumerate(rows):
+        schedule.frame[b, slot[b]], schedule.ball[b, slot[b]], schedule.contact[b, slot[b]] = frame, i, j
         slot[b] += 1
     return moved, schedule, missing
+
+
+def contact_outcomes(embedding: MotionEmbedding, task: TaskConfig, expert: Expert, clips: np.ndarray, contacts: list[list[int]],
+                     offsets: list[np.ndarray], pool: Launch, rules: MeetingRules, window: tuple[float, ...]) -> tuple[list, list]:
+    """Whether, and where, each contact's return lands when clip `clips[i]` meets its balls at
+    frames `contacts[i]` with the corrections offset by `offsets[i]` (J, 3) over `window`.
+
+    Exact, but only the contact is played: the swing arm's corrections do not feed back into the
+    MVAE, so the replayed poses stay; the racket is recomputed on the four frames around each
+    contact, the contact's ball (chosen as `meeting_balls` chooses) is flown from its launch to
+    there, then through the three control steps about the contact against the swept head, as
+    `TennisEnv` flies it. Returns per clip (J,) landed-in flags and (J, 2) landings (NaN: no ball
+    or no bounce)."""
+    fps, latent, steps = embedding.fps, embedding.latent_dim, expert.actions.shape[1]
+    substeps = task.physics_hz // round(fps)
+    character = KinematicCharacter(embedding, 1, task.character)
+    lead = len(window) - 2
+    racket = expert.racket[clips].double().numpy().copy()
+    # The poses of frames k-2 .. k+1 about every contact, with the window's share of its offset.
+    entries = [(i, j, k, f) for i, ks in enumerate(contacts) for j, k in enumerate(ks) if k >= 3 and k + 1 <= steps
+               for f in range(k - 2, k + 2)]
+    sizes = [len(ks) for ks in contacts]
+    landed = [np.zeros(n, bool) for n in sizes]
+    landing = [np.full((n, 2), np.nan) for n in sizes]
+    if not entries:
+        return landed, landing
+    e = np.array(entries)
+    rows, frames = clips[e[:, 0]], e[:, 3]
+    share = torch.tensor(window, dtype=torch.float32)[torch.as_tensor(frames - 1 - e[:, 2] + lead)]
+    offset = torch.as_tensor(np.stack([offsets[i][j] for i, j in e[:, :2]]), dtype=torch.float32)
+    corrections = expert.actions[rows, frames - 1, latent:] + share[:, None] * offset
+    rotations = character.apply_corrections(expert.rotations[rows, frames], corrections)
+    head = character.body_frame(expert.root[rows, frames], rotations, torch.zeros(len(rows)), None)
+    centres, quats = head.racket_centre.double().numpy(), head.racket_quat.double().numpy()
+    racket[e[:, 0], frames] = centres
+    flight = ball_flight(task.surface, task.physics_hz)
+    moved, schedule, _ = meeting_balls(pool, flight, fps, substeps, racket, contacts, rules, task.rules.max_incoming_s, flight.params.radius_m)
+    # Each met contact's ball, flown from its launch to the start of the step k-2 -> k-1.
+    clip_i, slot = np.nonzero(schedule.contact >= 0)
+    j = schedule.contact[clip_i, slot]
+    k = np.array([contacts[i][jj] for i, jj in zip(clip_i, j)], int)
+    keep = (k >= 3) & (k + 1 <= steps)
+    clip_i, slot, j, k = clip_i[keep], slot[keep], j[keep], k[keep]
+    ball = schedule.ball[clip_i, slot]
+    pos, vel, spin = moved.pos[ball].copy(), moved.vel[ball].copy(), moved.spin[ball].copy()
+    dt = 1.0 / (fps * substeps)
+    to_fly = (k - 2 - schedule.frame[clip_i, slot]) * substeps
+    for n in range(int(to_fly.max(initial=0))):
+        a = to_fly > n
+        pos[a], vel[a], spin[a], _ = flight.step(pos[a], vel[a], spin[a], dt)
+    m = len(k)
+    balls = BallRound(m, flight, character.humanoid.racket.contact_head(flight.params), task.rules)
+    root = expert.root[clips[clip_i]].double().numpy()
+    balls.launch(np.ones(m, bool), pos, vel, spin, np.zeros((m, 2)), np.ones(m, bool), root[np.arange(m), k - 2, :2], np.zeros(m, int))
+    # The four head poses of each met contact, in the entries' order (k-2 .. k+1).
+    where = {(i, jj): n for n, (i, jj) in enumerate(zip(e[::4, 0], e[::4, 1]))}
+    first = 4 * np.array([where[(i, jj)] for i, jj in zip(clip_i, j)], int)
+    stroke = np.full(m, "forehand")
+    for step in range(3):
+        a, b = first + step, first + step + 1
+        c, q = swept_heads(centres[a], quats[a], centres[b], quats[b], substeps)
+        balls.estimate_returns(balls.fly_frame(c, q, dt, root[np.arange(m), k - 1 + step, :2], stroke))
+    for n, (i, jj) in enumerate(zip(clip_i, j)):
+        landed[i][jj] = balls.returned[n] and balls.estimated_in[n]
+        landing[i][jj] = balls.estimated_bounce[n]
+    return landed, landing
+
+
+def aimed(embedding: MotionEmbedding, task: TaskConfig, expert: Expert, choice: AimChoice, window: tuple[float, ...]) -> Expert:
+    """The demonstrations with the aim search's chosen contact frames and correction offsets."""
+    actions = offset_actions(expert.actions, choice.contacts, choice.offsets, window, embedding.latent_dim)
+    racket, root, rotations = replay(embedding, task, expert.start, actions)
+    return dataclasses.replace(expert, actions=actions, racket=racket, contacts=choice.contacts, root=root, rotations=rotations)
 
 
 class DemonstrationEnv(TennisEnv):
@@ -387,7 +484,14 @@ def run(args: PretrainArgs) -> dict:
     launch_cfg = dataclasses.replace(task.launch, physics_dt=1.0 / task.physics_hz, toward=-1)
     source = sample_launches(args.launch_pool, np.random.default_rng(args.seed), launch_cfg, flight)
     substeps = task.physics_hz // round(embedding.fps)
-    moved, schedule, missing = meeting_balls(source, flight, embedding.fps, substeps, expert, args.rules,
+    aim_stats = {}
+    if args.aim:
+        window = args.aim_rules.window
+        choice = search(lambda c, k, o: contact_outcomes(embedding, task, expert, c, k, o, source, args.rules, window),
+                        expert.contacts, expert.actions.shape[1], task, args.aim_rules, np.random.default_rng(args.seed), args.progress_bar)
+        expert = aimed(embedding, task, expert, choice, window)
+        aim_stats = {"aim": choice.stats()}
+    moved, schedule, missing = meeting_balls(source, flight, embedding.fps, substeps, expert.racket.numpy(), expert.contacts, args.rules,
                                              task.rules.max_incoming_s, flight.params.radius_m)
     # Pass 1: where each met ball goes; pass 2: the same play, asked for exactly that.
     first = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
@@ -401,7 +505,7 @@ def run(args: PretrainArgs) -> dict:
         "balls_met": int(scheduled.sum()), "contacts_without_ball": missing, "replay_root_error_m": expert.root_error_m,
         "expert_hit_rate": float(played.outcome["hit"][scheduled].mean()) if scheduled.any() else 0.0,
         "expert_in_rate": float(played.outcome["in"][scheduled].mean()) if scheduled.any() else 0.0,
-    }
+    } | aim_stats
 
     ppo = args.ppo
     returns = discounted(played.reward, expert.valid, ppo.gamma)

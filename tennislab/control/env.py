@@ -30,15 +30,14 @@ from typing import Literal, Optional
 import numpy as np
 import torch
 
-from tennislab.control.balls import INCOMING, BallRound, BallRules
+from tennislab.control.balls import INCOMING, BallRound, BallRules, swept_heads
 from tennislab.control.character import NUM_CORRECTIONS, CharacterConfig, CharacterFrame, KinematicCharacter
 from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
-from tennislab.kinematics.rotations import quat_apply, quat_slerp
+from tennislab.kinematics.rotations import quat_apply
 from tennislab.physics.launcher import Launch, LaunchConfig, sample_launches
-from tennislab.physics.racket import RacketHead
 from tennislab.sim.world import ball_flight
 
 Range = tuple[float, float]
@@ -169,7 +168,7 @@ class TennisEnv:
             self.body = SimulatedBody(self.character, Path(cfg.tracker), cfg.body_physics_hz)
         humanoid = self.character.humanoid
         self.flight = ball_flight(cfg.surface, cfg.physics_hz)
-        head = RacketHead(radius_m=humanoid.racket.head_radius_m, thickness_m=humanoid.racket.head_thickness_m)
+        head = humanoid.racket.contact_head(self.flight.params)
         self.balls = BallRound(n, self.flight, head, cfg.rules)
         launch_cfg = dataclasses.replace(cfg.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1)
         self.serves: Optional[ServeStarts] = None
@@ -316,16 +315,9 @@ class TennisEnv:
 
     def _fly(self, before: CharacterFrame, after: CharacterFrame) -> None:
         """The ball's substeps against the racket head swept from `before` to `after`."""
-        k = self.substeps
-        s = torch.arange(k + 1, dtype=torch.float64)[:, None] / k
-        c0, c1 = before.racket_centre.double(), after.racket_centre.double()
-        centres = (c0 + (c1 - c0) * s[..., None]).numpy()
-        quats = quat_slerp(before.racket_quat.double().expand(k + 1, -1, -1), after.racket_quat.double().expand(k + 1, -1, -1), s.expand(k + 1, self.num_envs)).numpy()
+        centres, quats = swept_heads(before.racket_centre, before.racket_quat, after.racket_centre, after.racket_quat, self.substeps)
         root_xy = after.root_pos[:, :2].double().numpy()
-        stroke = self._stroke(after)
-        hit_any = np.zeros(self.num_envs, bool)
-        for i in range(k):
-            hit_any |= self.balls.step((centres[i], quats[i]), (centres[i + 1], quats[i + 1]), 1.0 / (self.fps * k), root_xy, stroke)
+        hit_any = self.balls.fly_frame(centres, quats, 1.0 / (self.fps * self.substeps), root_xy, self._stroke(after))
         self.balls.estimate_returns(hit_any)
 
     def _stroke(self, frame: CharacterFrame) -> np.ndarray:

@@ -17,17 +17,16 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from tennislab.control.balls import IDLE, INCOMING, BallRound
+from tennislab.control.balls import IDLE, INCOMING, BallRound, swept_heads
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
 from tennislab.control.policy import Controller
 from tennislab.court.geometry import in_singles
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
-from tennislab.kinematics.rotations import quat_multiply, quat_slerp
+from tennislab.kinematics.rotations import quat_multiply
 from tennislab.physics.forecast import RollingForecast
 from tennislab.physics.launcher import sample_launches
-from tennislab.physics.racket import RacketHead
 from tennislab.sim.world import ball_flight
 
 HALF_TURN = np.array([-1.0, -1.0, 1.0])
@@ -88,8 +87,7 @@ class Rally:
             self.players.append(ch)
         self.substeps = cfg.physics_hz // round(self.fps)
         self.flight = ball_flight(cfg.surface, cfg.physics_hz)
-        rk = self.players[0].humanoid.racket
-        self.balls = BallRound(r, self.flight, RacketHead(radius_m=rk.head_radius_m, thickness_m=rk.head_thickness_m), near.task.rules)
+        self.balls = BallRound(r, self.flight, self.players[0].humanoid.racket.contact_head(self.flight.params), near.task.rules)
         task = near.task
         self.stride, self.frames = task.forecast_stride, task.forecast_frames
         self.forecast = RollingForecast(dataclasses.replace(self.flight, substep_hz=120.0), r, frames=(self.frames - 1) * self.stride + 1, rate_hz=self.fps)
@@ -166,16 +164,8 @@ class Rally:
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _fly(self, before: list[CharacterFrame]) -> None:
-        k = self.substeps
-        s = torch.arange(k + 1, dtype=torch.float64)[:, None] / k
-        heads = []
-        for i, player in enumerate(self.players):
-            c0, q0 = self._court_frame(i, before[i])
-            c1, q1 = self._court_frame(i, player.frame)
-            c0t, c1t = torch.as_tensor(c0), torch.as_tensor(c1)
-            centres = (c0t + (c1t - c0t) * s[..., None]).numpy()
-            quats = quat_slerp(torch.as_tensor(q0).expand(k + 1, -1, -1), torch.as_tensor(q1).expand(k + 1, -1, -1), s.expand(k + 1, self.cfg.rallies)).numpy()
-            heads.append((centres, quats))
+        heads = [swept_heads(*self._court_frame(i, before[i]), *self._court_frame(i, player.frame), self.substeps)
+                 for i, player in enumerate(self.players)]
         far = (self.receiver == 1)[:, None]
         centres = np.where(far, heads[1][0], heads[0][0])
         quats = np.where(far, heads[1][1], heads[0][1])
@@ -183,10 +173,7 @@ class Rally:
         root_xy = np.where(far, roots[1], roots[0])[:, :2]
         strokes = [stroke_side(p.frame, p.humanoid.handedness) for p in self.players]
         stroke = np.where(far[:, 0], strokes[1], strokes[0])
-        hit_any = np.zeros(self.cfg.rallies, bool)
-        for j in range(k):
-            hit_now = self.balls.step((centres[j], quats[j]), (centres[j + 1], quats[j + 1]), 1.0 / (self.fps * k), root_xy, stroke)
-            hit_any |= hit_now
+        hit_any = self.balls.fly_frame(centres, quats, 1.0 / (self.fps * self.substeps), root_xy, stroke)
         hit_any &= ~self.over
         if hit_any.any():
             self._handoff(hit_any)

@@ -26,6 +26,8 @@ from tennislab.errors import UserError
 from tennislab.humanoid.segments import palm_half_thickness
 from tennislab.humanoid.skeleton import JOINT_INDEX, BodyShape, joint_offsets
 from tennislab.motion.clip import Handedness
+from tennislab.physics.ball import BallParams
+from tennislab.physics.racket import RacketHead
 
 if TYPE_CHECKING:  # torch is imported on use: building a model does not need it
     import torch
@@ -55,6 +57,13 @@ class RacketConfig:
     """angle between the forearm axis and the shaft, toward the thumb, at a neutral wrist"""
     second_grip_m: float = 0.09
     """distance up the handle from the dominant grip to the other hand's (two-handed backhand)"""
+    string_restitution: float = 0.9
+    """ball-strings restitution against the head's own motion (the paper's 0.9)"""
+    apparent_restitution: float = 0.41
+    """share of the impact speed a stationary, freely held racket returns at the centre of the
+    strings (facts.md: measured 0.41; a hand-held racket behaves like a free one). It sets the
+    mass the ball meets there: a head of infinite mass would return 0.9 and send every
+    groundstroke about twice as fast as a real racket of the same swing speed."""
 
     @property
     def handle_length_m(self) -> float:
@@ -68,6 +77,17 @@ class RacketConfig:
             raise UserError(f"racket length {self.length_m} m leaves no handle for the grips below a head of radius {self.head_radius_m} m")
         if not self.handle_length_m / 2 < self.balance_m < self.handle_length_m + self.head_radius_m:
             raise UserError(f"racket balance {self.balance_m} m must lie between the handle's centre and the head's centre")
+
+    def contact_head(self, ball: BallParams = BallParams()) -> RacketHead:
+        """The head as the ball's contact test sees it: its size, string restitution and the
+        effective mass at the centre that reproduces `apparent_restitution` for this ball:
+        e_A = (e M - m) / (M + m)  =>  M = m (1 + e_A) / (e - e_A)."""
+        e, e_a = self.string_restitution, self.apparent_restitution
+        if not 0.0 <= e_a < e:
+            raise UserError(f"racket apparent_restitution must be in [0, string_restitution), got {e_a}")
+        mass = ball.mass_kg * (1.0 + e_a) / (e - e_a)
+        return RacketHead(radius_m=self.head_radius_m, thickness_m=self.head_thickness_m, restitution=e,
+                          effective_mass_kg=mass)
 
     def head_mass_fraction(self) -> float:
         """Share of the mass in the head that puts the centre of mass at the balance point."""

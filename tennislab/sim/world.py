@@ -19,7 +19,6 @@ from tennislab.court.scene import add_ball_marker, add_court
 from tennislab.errors import UserError
 from tennislab.humanoid.builder import HumanoidConfig, HumanoidLayout, build_spec, set_physics_options
 from tennislab.physics.ball import BallParams
-from tennislab.physics.racket import RacketHead
 from tennislab.physics.surface import get_surface
 from tennislab.physics.world import BallFlight
 from tennislab.sim.core import BatchedSim, RacketSite, SimConfig, add_racket_sensors
@@ -80,7 +79,7 @@ def racket_sites(players: Sequence[HumanoidConfig], layouts: Sequence[HumanoidLa
     return [
         RacketSite(
             site=layout.prefix + "racket_head",
-            head=RacketHead(radius_m=cfg.racket.head_radius_m, thickness_m=cfg.racket.head_thickness_m),
+            head=cfg.racket.contact_head(),
         )
         for cfg, layout in zip(players, layouts)
     ]

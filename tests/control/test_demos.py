@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from tennislab.control.demos import NEVER, Expert, MeetingRules, PretrainArgs, meeting_balls, run
+from tennislab.control.demos import NEVER, MeetingRules, PretrainArgs, meeting_balls, run
 from tennislab.control.env import stage_task
 from tennislab.physics.launcher import sample_launches
 from tennislab.physics.world import NET
@@ -17,12 +17,10 @@ def test_a_moved_launcher_ball_meets_the_racket_halfway_through_the_contact_step
     contact, point = 60, np.array([0.6, -11.8, 0.95])
     racket = torch.as_tensor(np.tile(point, (90, 1)))[None]
     racket[0, contact] += torch.tensor([0.0, 0.2, 0.0], dtype=torch.float64)  # the head swings forward through the step
-    expert = Expert(start=torch.zeros(1, 288), target=torch.zeros(1, 90, 288), actions=torch.zeros(1, 89, 35), valid=torch.ones(1, 89, dtype=torch.bool),
-                    racket=racket.float(), contacts=[[contact]], root_error_m=0.0)
-    moved, schedule, missing = meeting_balls(pool, flight, 30.0, 12, expert, MeetingRules(), 3.5, flight.params.radius_m)
+    moved, schedule, missing = meeting_balls(pool, flight, 30.0, 12, racket.numpy(), [[contact]], MeetingRules(), 3.5, flight.params.radius_m)
     assert missing == 0 and len(moved.pos) == 1
     launch = int(schedule.frame[0, 0])
-    assert 1 <= launch < contact and schedule.frame[0, 1] == NEVER
+    assert 1 <= launch < contact and schedule.frame[0, 1] == NEVER and schedule.contact[0, 0] == 0
     meet = point + np.array([0.0, 0.1, 0.0])
     pos, vel, spin = moved.pos[:1].copy(), moved.vel[:1].copy(), moved.spin[:1].copy()
     hit_net = False
@@ -50,3 +48,38 @@ def test_pretrain_clones_demonstrations_into_a_playable_checkpoint(tmp_path):
     action = controller.act(torch.zeros(3, obs_size))
     assert action.shape == (3, 35) and torch.isfinite(action).all()
     assert (out / "config.json").is_file() and (out / "summary.json").is_file()
+
+
+def test_the_aim_search_plays_a_contact_exactly_as_the_environment_does():
+    """contact_outcomes flies only the contact steps; the demonstration environment plays the whole
+    clip. Where each return lands must agree, with and without correction offsets."""
+    from tests.conftest import RH2_VAE
+
+    from tennislab.control.aiming import AimRules, offset_actions
+    from tennislab.control.demos import DemonstrationEnv, contact_outcomes, demonstration_task, expert_actions, play, replay
+    from tennislab.embedding.rollout import MotionEmbedding
+    from tennislab.motion.generator import generate_clips
+
+    embedding = MotionEmbedding.load(RH2_VAE)
+    clips = [c for c in generate_clips("rh2", 0.6, 0) if "_return_" in c.meta["name"]][:3]
+    args = PretrainArgs(out=None, style="rh2", episode_frames=150)
+    task = demonstration_task(args, len(clips))
+    expert = expert_actions(embedding, task, clips, 3, 8, progress=False)
+    assert sum(len(k) for k in expert.contacts) >= 2
+    flight = ball_flight(task.surface, task.physics_hz)
+    pool = sample_launches(1024, np.random.default_rng(0), dataclasses.replace(task.launch, physics_dt=1 / 360, toward=-1), flight)
+    window = AimRules().window
+    for delta in (0.0, 0.3):
+        offsets = [np.tile([delta, -delta, delta], (len(k), 1)) for k in expert.contacts]
+        landed, landing = contact_outcomes(embedding, task, expert, np.arange(len(clips)), expert.contacts, offsets, pool, MeetingRules(), window)
+        actions = offset_actions(expert.actions, expert.contacts, offsets, window, embedding.latent_dim)
+        racket, root, rotations = replay(embedding, task, expert.start, actions)
+        shifted = dataclasses.replace(expert, actions=actions, racket=racket, root=root, rotations=rotations)
+        moved, schedule, _ = meeting_balls(pool, flight, 30.0, 12, racket.numpy(), expert.contacts, MeetingRules(), 3.5, flight.params.radius_m)
+        played = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), shifted)
+        clip_i, slot = np.nonzero(schedule.contact >= 0)
+        assert len(clip_i) >= 2
+        for b, s in zip(clip_i, slot):
+            j = schedule.contact[b, s]
+            assert landed[b][j] == played.outcome["in"][b, s]
+            np.testing.assert_allclose(landing[b][j], played.outcome["landing"][b, s], atol=2e-3)

@@ -60,3 +60,32 @@ def test_bad_racket_and_options_are_user_errors():
         racket_frame_in_wrist(RacketConfig(), "right", "western")  # type: ignore[arg-type]
     with pytest.raises(UserError):
         racket_frame_in_wrist(RacketConfig(), "both", "eastern")  # type: ignore[arg-type]
+
+
+def test_contact_head_returns_the_measured_share_of_the_impact_speed_and_keeps_momentum():
+    """A ball fired at the centre of a still head comes back at the apparent restitution (0.41,
+    facts.md), not the strings' 0.9; a moving head passes on what momentum conservation allows."""
+    from tennislab.physics.ball import BallParams
+    from tennislab.physics.racket import swept_racket_hit
+
+    air = BallParams(air_density=0.0, gravity=1e-12)
+    racket = RacketConfig()
+    head = racket.contact_head(air)
+    facing_y = np.array([[np.cos(-np.pi / 4), np.sin(-np.pi / 4), 0.0, 0.0]])  # local z along +y
+    dt = 1 / 120
+
+    def fire(ball_speed, head_speed):
+        p0, v0 = np.array([[0.0, 0.1, 0.0]]), np.array([[0.0, -ball_speed, 0.0]])
+        c0 = np.zeros((1, 3))
+        c1 = c0 + [0.0, head_speed * dt, 0.0]
+        res = swept_racket_hit(p0, v0, p0 + v0 * dt, v0, np.zeros((1, 3)), c0, facing_y, c1, facing_y, dt, head, air)
+        assert res.hit[0]
+        return res.vel[0]
+
+    np.testing.assert_allclose(fire(20.0, 0.0), [0.0, 0.41 * 20.0, 0.0], atol=1e-9)
+    m, big_m = air.mass_kg, head.effective_mass_kg
+    # The head keeps its prescribed speed (a driven racket); the ball gets the impulse of a
+    # collision with mass M at restitution 0.9: dv = (1 + e) M / (m + M) * closing speed.
+    assert fire(20.0, 25.0)[1] == pytest.approx(-20.0 + 1.9 * big_m / (m + big_m) * 45.0, rel=1e-9)
+    with pytest.raises(UserError, match="apparent_restitution"):
+        RacketConfig(apparent_restitution=0.95).contact_head()
