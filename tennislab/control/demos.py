@@ -95,9 +95,13 @@ class PretrainArgs:
     launch_pool: int = 4096
     """launcher balls to choose each demonstrated ball from"""
     rules: MeetingRules = dataclasses.field(default_factory=MeetingRules)
-    aim: bool = True
+    aim: bool = False
     """search the corrections and timing at each contact so the return lands in the court
-    (tennislab.control.aiming); off: the clips' own swings, whose returns almost all land out"""
+    (tennislab.control.aiming; off: the clips' own swings, whose returns 1-3 % land in). Measured
+    on 30 min of rh1 / lh2 rallies: the aimed demonstrations land 89 % / 81 % in, but the cloned
+    policy hits fewer balls (protocol hit rate 0.14 / 0.19 against 0.23 / 0.30 without aim) and
+    lands no more in (0 / 0.001): a 0.03 rad error of the wrist halves the aimed in-rate and a
+    frame of timing error leaves none, far finer than cloning reproduces. Hence off by default."""
     aim_rules: AimRules = dataclasses.field(default_factory=AimRules)
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))

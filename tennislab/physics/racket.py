@@ -9,8 +9,10 @@ tennislab.humanoid.racket. The first time the ball's sphere touches the disc is 
 conservative advancement: every advance is the current gap divided by a bound on how fast the
 gap can shrink, so it can never jump past a contact, whichever face or rim is met and however
 fast the head moves and turns. At that time the ball gets the impulse of surface.sphere_impact
-(restitution 0.9, friction 0.8, against the head's velocity at the contact point), which also
-spins it, and flies the rest of the step.
+(restitution 0.9, friction 0.8, against the head's velocity at the contact point and its
+effective mass there: the players' heads come from `RacketConfig.contact_head`, whose mass makes a
+still racket return the measured 41 % of the impact speed), which also spins it, and flies the
+rest of the step.
 
 Limits: a ball that also bounced on the court within the same step is tested along the smooth
 cubic between its end states; the rest of the step after a hit is pure flight.

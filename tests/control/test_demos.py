@@ -34,13 +34,17 @@ def test_a_moved_launcher_ball_meets_the_racket_halfway_through_the_contact_step
 def test_pretrain_clones_demonstrations_into_a_playable_checkpoint(tmp_path):
     from tests.conftest import RH2_VAE
 
+    from tennislab.control.aiming import AimRules
     from tennislab.control.policy import Controller
 
     out = tmp_path / "bc"
+    aim = AimRules(timing_frames=(0,), wrist_rad=(-0.3, 0.0, 0.3), elbow_rad=(0.0,))
     summary = run(PretrainArgs(out=out, style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=90, fit_iterations=3,
-                               epochs=2, dagger_rounds=1, dagger_epochs=1, launch_pool=512, progress_bar=False))
+                               epochs=2, dagger_rounds=1, dagger_epochs=1, launch_pool=512, aim=True, aim_rules=aim, progress_bar=False))
     demos = summary["demonstrations"]
     assert demos["balls_met"] >= 1 and demos["expert_hit_rate"] >= 0.8, demos
+    assert demos["aim"]["contacts"] >= demos["balls_met"] and demos["aim"]["aimed_in"] >= demos["aim"]["own_swing_in"]
+    assert demos["aim"]["retimed"] == 0.0, "no timing candidates were given"
     assert np.isfinite(summary["clone"][-1]["train_action_mse"]) and summary["clone"][-1]["round"] == 1
     assert 0.0 <= demos["cloned_policy_hit_rate"] <= 1.0
     controller = Controller.load(out / "latest.pt")
