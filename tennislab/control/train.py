@@ -17,7 +17,7 @@ from typing import Optional
 import torch
 
 from tennislab.config import to_dict, write_resolved_config
-from tennislab.control.env import TaskConfig, TennisEnv, stage_task
+from tennislab.control.env import RewardConfig, TaskConfig, TennisEnv, stage_task
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.io import write_json
@@ -56,6 +56,10 @@ class TrainArgs:
     """None: the stage's (STAGE_PPO)"""
     action_std: Optional[float] = None
     """None: the stage's (STAGE_PPO)"""
+    bounce_scale: Optional[float] = None
+    """alpha_b of eq. 9 in 1/m^2 (None: the paper's 0.25). The paper's pays nothing for a return
+    that lands 5 m or more from its target; a smaller one (e.g. 0.01) still tells a policy whose
+    returns all land wide which way is better"""
     seed: int = 0
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
@@ -63,7 +67,9 @@ class TrainArgs:
 
 
 def make_task(args: TrainArgs) -> TaskConfig:
-    return stage_task(args.stage, num_envs=args.num_envs, launch_pool=args.launch_pool, serve_fraction=args.serve_fraction, seed=args.seed)
+    reward = RewardConfig() if args.bounce_scale is None else RewardConfig(bounce_scale=args.bounce_scale)
+    return stage_task(args.stage, num_envs=args.num_envs, launch_pool=args.launch_pool, serve_fraction=args.serve_fraction, seed=args.seed,
+                      reward=reward)
 
 
 def run(args: TrainArgs) -> dict:
@@ -75,6 +81,8 @@ def run(args: TrainArgs) -> dict:
         raise UserError(f"{args.out} already holds a run: pass --resume to continue it, or choose a new --out")
     if args.iterations < 1 or args.checkpoint_every_min <= 0 or args.num_envs < 1:
         raise UserError("iterations, checkpoint_every_min and num_envs must be positive")
+    if args.bounce_scale is not None and args.bounce_scale <= 0:
+        raise UserError(f"--bounce-scale must be positive, got {args.bounce_scale}")
     torch.set_num_threads(args.torch_threads)
     embedding = MotionEmbedding.load(args.embedding or embedding_path(args.style))
     lr, std = STAGE_PPO[args.stage]

@@ -29,6 +29,16 @@ def test_next_stage_starts_from_the_previous_weights_with_its_own_noise(tiny_che
         run(TrainArgs(out=out, stage=2, embedding=RH2_VAE, iterations=1, num_envs=4, launch_pool=8, progress_bar=False, ppo=ppo))
 
 
+def test_the_bounce_scale_reaches_the_task_and_must_be_positive(tmp_path, capsys):
+    from tennislab.control.env import RewardConfig
+    from tennislab.control.train import make_task
+
+    assert make_task(TrainArgs(out=tmp_path, stage=3)).reward.bounce_scale == RewardConfig().bounce_scale
+    assert make_task(TrainArgs(out=tmp_path, stage=3, bounce_scale=0.01)).reward.bounce_scale == 0.01
+    assert main(["control", "train", "--out", str(tmp_path / "x"), "--stage", "3", "--bounce-scale", "0"]) == 2
+    assert "bounce-scale" in capsys.readouterr().err
+
+
 def test_cli_rejects_a_bad_stage(tmp_path, capsys):
     assert main(["control", "train", "--out", str(tmp_path / "x"), "--stage", "5"]) == 2
     assert "stage" in capsys.readouterr().err
