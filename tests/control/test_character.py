@@ -80,8 +80,14 @@ def test_two_bone_ik_reaches_reachable_targets(embedding):
     ch = KinematicCharacter(embedding, 5, CharacterConfig(constraints=NO_CONSTRAINTS))
     frame = _step(ch, 5)
     arm = ch.free_arm
-    wrist = frame.positions[:, arm[2]]
-    target = wrist + torch.tensor([[0.1, 0.05, -0.05], [0.0, 0.15, 0.1], [-0.1, 0.0, 0.1], [0.05, -0.1, 0.0], [0.0, 0.0, 0.0]])
+    shoulder, wrist = frame.positions[:, arm[0]], frame.positions[:, arm[2]]
+    # Reachable whatever the decoded pose: the shoulder-to-wrist line turned about z and shortened.
+    angle = torch.deg2rad(torch.tensor([10.0, -15.0, 20.0, 5.0, 0.0]))
+    shorter = torch.tensor([0.9, 0.8, 0.95, 0.85, 1.0])[:, None]
+    reach = wrist - shoulder
+    turned = torch.stack([reach[:, 0] * angle.cos() - reach[:, 1] * angle.sin(), reach[:, 0] * angle.sin() + reach[:, 1] * angle.cos(), reach[:, 2]], -1)
+    target = shoulder + shorter * turned
+    assert ((target - wrist).norm(dim=-1)[:4] > 0.03).all(), "the targets move the wrist"
     rotations = two_bone_ik(frame.rotations, frame.positions, frame.world_rotations, target, arm)
     positions, _ = forward_kinematics(frame.root_pos, rotations, ch.offsets)
     assert (positions[:, arm[2]] - target).norm(dim=-1).max() < 2e-3

@@ -18,24 +18,19 @@ STYLES = ("rh1", "rh2", "lh2")
 
 
 @pytest.mark.parametrize("style", STYLES)
-def test_shipped_checkpoint_rolls_out_30_seconds_on_court(style):
+def test_shipped_checkpoint_rolls_out_30_seconds_upright_and_smooth(style):
     embedding = MotionEmbedding.load(MODELS / style / "mvae.pt")
     assert embedding.style == style
     q = rollout_quality(embedding, seconds=30.0, rollouts=4, seed=11)
     assert q.finite
     assert q.upright_fraction >= 0.93
-    if embedding.model.config.plane_invariant:
-        # Nothing ties a plane-invariant MVAE to where the data stood: random latents wander off
-        # the court (see the manifests), but any latent sequence a controller picks is reachable
-        # from anywhere, and the motion is smoother than the data.
-        reach = json.loads((MODELS / style / "manifest.json").read_text())["metrics"]["latent_reach"]
-        assert reach["clips"] > 0 and reach["root_error_mean_m"] < 0.1
-        assert q.jitter < q.data_jitter
-    else:
-        assert q.on_court_fraction == 1.0
-        assert q.inside_data_fraction >= 0.99  # no drift out of the region the data covers
-        # The earlier, globally conditioned short run: jitter 1.4x the data's. A regression bound.
-        assert q.jitter < 2.0 * q.data_jitter
+    # Nothing ties a plane-invariant MVAE to where the data stood: random latents wander off the
+    # court (see the manifests), but any latent sequence a controller picks is reachable from
+    # anywhere, and the motion is smoother than the data.
+    assert embedding.model.config.plane_invariant
+    reach = json.loads((MODELS / style / "manifest.json").read_text())["metrics"]["latent_reach"]
+    assert reach["clips"] > 0 and reach["root_error_mean_m"] < 0.1
+    assert q.jitter < q.data_jitter
 
 
 @pytest.mark.parametrize("style", STYLES)
