@@ -100,7 +100,7 @@ class PretrainArgs:
     (tennislab.control.aiming; off: the clips' own swings, whose returns 1-3 % land in). Measured
     on 30 min of rh1 / lh2 rallies: the aimed demonstrations land 89 % / 81 % in, but the cloned
     policy hits fewer balls (protocol hit rate 0.14 / 0.19 against 0.23 / 0.30 without aim) and
-    lands no more in (0 / 0.001): a 0.03 rad error of the wrist halves the aimed in-rate and a
+    lands no more in (0 / 0.001): a 0.03 rad error in the corrections halves the aimed in-rate and a
     frame of timing error leaves none, far finer than cloning reproduces. Hence off by default."""
     aim_rules: AimRules = dataclasses.field(default_factory=AimRules)
     torch_threads: int = 1
