@@ -7,7 +7,8 @@ rh1 rallies: 1 of 40). For every contact this searches a small grid of
   wrist turns into the ball rather than jumping), and
 - the contact's timing: the ball met a frame earlier or later in the swing, where the head moves
   and faces differently,
-plays every candidate in the tennis environment (the exact contact and bounce estimate the policy
+plays every candidate's contact exactly as the tennis environment would
+(tennislab.control.demos.contact_outcomes: the same swept contact and bounce estimate the policy
 will meet), and keeps the one whose return lands in the court nearest a target drawn for that
 contact; a radian of offset and a frame of timing cost as much as `radian_cost_m` and
 `frame_cost_m` metres of landing error. Contacts no candidate lands in keep the clip's own swing.
@@ -121,7 +122,12 @@ def search(evaluate, contacts: list[list[int]], steps: int, task: TaskConfig, ru
                      lands_in=[np.isfinite(x) for x in best], base_in=base_in)
 
 
+def playable(frame: int, steps: int) -> bool:
+    """A contact at frame k can be played in a demonstration of `steps` steps: its three contact
+    steps (frames k-2 .. k+1) and the actions that make them lie inside it."""
+    return 3 <= frame <= steps - 1
+
+
 def _retimed(frame: int, shift: int, steps: int) -> int:
-    """A contact frame moved by `shift`; one whose contact steps (frames k-2 .. k+1) would leave
-    a demonstration of `steps` steps keeps its own frame."""
-    return int(frame + shift) if 3 <= frame + shift <= steps - 1 else int(frame)
+    """A contact frame moved by `shift`; one moved out of what can be played keeps its own frame."""
+    return int(frame + shift) if playable(frame + shift, steps) else int(frame)

@@ -32,7 +32,7 @@ import torch
 from tqdm import tqdm
 
 from tennislab.config import to_dict, write_resolved_config
-from tennislab.control.aiming import AimChoice, AimRules, offset_actions, search
+from tennislab.control.aiming import AimChoice, AimRules, offset_actions, playable, search
 from tennislab.control.balls import BallRound, swept_heads
 from tennislab.control.character import KinematicCharacter
 from tennislab.control.env import TaskConfig, TennisEnv, launch_tracks, stage_task
@@ -123,8 +123,8 @@ class Expert:
     contacts: list[list[int]]  # per clip: frames (after that many steps) of its groundstroke contacts
     root_error_m: float
     """mean distance of the replayed root from the clip's"""
-    root: Optional[torch.Tensor] = None       # (B, T + 1, 3) the replay's root per frame
-    rotations: Optional[torch.Tensor] = None  # (B, T + 1, 24, 4) and its local rotations
+    root: torch.Tensor         # (B, T + 1, 3) the replay's root per frame
+    rotations: torch.Tensor    # (B, T + 1, 24, 4) and its local rotations
 
 
 def replay(embedding: MotionEmbedding, task: TaskConfig, start: torch.Tensor, actions: torch.Tensor) -> tuple[torch.Tensor, ...]:
@@ -200,12 +200,23 @@ def _crossing_height(track: np.ndarray, bounce_frame: np.ndarray, offsets_y: np.
     return xs, zs
 
 
-def meeting_balls(pool: Launch, flight, fps: float, substeps: int, racket: np.ndarray, contacts: list[list[int]],
-                  rules: MeetingRules, max_incoming_s: float, ball_radius: float) -> tuple[Launch, BallSchedule, int]:
-    """Launcher balls moved to meet each demonstrated contact (per clip, frames reached after
-    that many steps) halfway through its control step, where the racket head (B, T + 1, 3) per
-    frame is; returns the moved balls (one per met contact), the schedule, and how many contacts
-    got none."""
+@dataclasses.dataclass
+class MeetingPool:
+    """Launcher balls as `meeting_balls` looks them up: flown once, met by any number of contacts."""
+
+    pool: Launch
+    mid_step: np.ndarray  # (P, H/2, 3) every ball in the middle of each control step after its launch
+    mid_z: np.ndarray     # (P, H/2) its height there, NaN until just after the bounce
+    half_frame: np.ndarray  # (H/2,) the half frames (odd) of those mid-steps
+    shift_y: np.ndarray   # (Y,) the grid of y shifts the net crossings are known for
+    net_x: np.ndarray     # (P, Y) x and z of each ball where it crosses the net, moved by each y shift
+    net_z: np.ndarray
+    rules: MeetingRules
+    ball_radius: float
+
+
+def meeting_pool(pool: Launch, flight, fps: float, substeps: int, rules: MeetingRules, max_incoming_s: float) -> MeetingPool:
+    """Fly `pool` at half control frames (the environment's own substeps) and find its net crossings."""
     if substeps % 2:
         raise UserError("demonstrations need an even number of physics substeps per control frame")
     half = launch_tracks(pool, flight, 2.0 * fps, max_incoming_s, substeps // 2)  # (P, H, 3) at half frames
@@ -213,12 +224,22 @@ def meeting_balls(pool: Launch, flight, fps: float, substeps: int, racket: np.nd
     grid = np.linspace(-rules.max_shift_y_m, rules.max_shift_y_m, 61)
     net_x, net_z = _crossing_height(half, bounce_h, -grid)
     h = np.arange(1, half.shape[1], 2)  # odd half frames: the middle of a control step
-    after = h[None] > bounce_h[:, None] + 1
+    mid_step = half[:, h]
+    mid_z = np.where(h[None] > bounce_h[:, None] + 1, mid_step[..., 2], np.nan)
+    return MeetingPool(pool=pool, mid_step=mid_step, mid_z=mid_z, half_frame=h, shift_y=grid, net_x=net_x, net_z=net_z,
+                       rules=rules, ball_radius=flight.params.radius_m)
+
+
+def meeting_balls(balls: MeetingPool, racket: np.ndarray, contacts: list[list[int]]) -> tuple[Launch, BallSchedule, int]:
+    """Launcher balls moved to meet each demonstrated contact (per clip, frames reached after
+    that many steps) halfway through its control step, where the racket head (B, T + 1, 3) per
+    frame is; returns the moved balls (one per met contact), the schedule, and how many contacts
+    got none."""
+    pool, rules, grid, h = balls.pool, balls.rules, balls.shift_y, balls.half_frame
+    mid_step, mid_z, net_x, net_z = balls.mid_step, balls.mid_z, balls.net_x, balls.net_z
     rows: list[tuple[int, int, int, np.ndarray, int]] = []  # (clip, launch frame, pool row, shift, contact index)
     missing = 0
     racket = np.asarray(racket, dtype=np.float64)
-    mid_step = half[:, h]  # (P, H/2, 3) every ball in the middle of each control step
-    mid_z = np.where(after, mid_step[..., 2], np.nan)  # only after the bounce
     for b, frames in enumerate(contacts):
         earliest = 1
         for j, k in enumerate(frames):
@@ -232,7 +253,7 @@ def meeting_balls(pool: Launch, flight, fps: float, substeps: int, racket: np.nd
             p_idx, h_idx, d = p_idx[near], h_idx[near], d[near]
             if len(p_idx):
                 g = np.clip(np.round((d[:, 1] + rules.max_shift_y_m) / (grid[1] - grid[0])).astype(int), 0, len(grid) - 1)
-                top = net_z[p_idx, g] - ball_radius - net_height(net_x[p_idx, g] + d[:, 0])
+                top = net_z[p_idx, g] - balls.ball_radius - net_height(net_x[p_idx, g] + d[:, 0])
                 clear = np.isfinite(top) & (top > rules.net_clearance_m)
                 p_idx, h_idx, d = p_idx[clear], h_idx[clear], d[clear]
             if not len(p_idx):
@@ -260,7 +281,7 @@ def meeting_balls(pool: Launch, flight, fps: float, substeps: int, racket: np.nd
 
 
 def contact_outcomes(embedding: MotionEmbedding, task: TaskConfig, expert: Expert, clips: np.ndarray, contacts: list[list[int]],
-                     offsets: list[np.ndarray], pool: Launch, rules: MeetingRules, window: tuple[float, ...]) -> tuple[list, list]:
+                     offsets: list[np.ndarray], balls: MeetingPool, window: tuple[float, ...]) -> tuple[list, list]:
     """Whether, and where, each contact's return lands when clip `clips[i]` meets its balls at
     frames `contacts[i]` with the corrections offset by `offsets[i]` (J, 3) over `window`.
 
@@ -276,7 +297,7 @@ def contact_outcomes(embedding: MotionEmbedding, task: TaskConfig, expert: Exper
     lead = len(window) - 2
     racket = expert.racket[clips].double().numpy().copy()
     # The poses of frames k-2 .. k+1 about every contact, with the window's share of its offset.
-    entries = [(i, j, k, f) for i, ks in enumerate(contacts) for j, k in enumerate(ks) if k >= 3 and k + 1 <= steps
+    entries = [(i, j, k, f) for i, ks in enumerate(contacts) for j, k in enumerate(ks) if playable(k, steps)
                for f in range(k - 2, k + 2)]
     sizes = [len(ks) for ks in contacts]
     landed = [np.zeros(n, bool) for n in sizes]
@@ -293,12 +314,12 @@ def contact_outcomes(embedding: MotionEmbedding, task: TaskConfig, expert: Exper
     centres, quats = head.racket_centre.double().numpy(), head.racket_quat.double().numpy()
     racket[e[:, 0], frames] = centres
     flight = ball_flight(task.surface, task.physics_hz)
-    moved, schedule, _ = meeting_balls(pool, flight, fps, substeps, racket, contacts, rules, task.rules.max_incoming_s, flight.params.radius_m)
+    moved, schedule, _ = meeting_balls(balls, racket, contacts)
     # Each met contact's ball, flown from its launch to the start of the step k-2 -> k-1.
     clip_i, slot = np.nonzero(schedule.contact >= 0)
     j = schedule.contact[clip_i, slot]
     k = np.array([contacts[i][jj] for i, jj in zip(clip_i, j)], int)
-    keep = (k >= 3) & (k + 1 <= steps)
+    keep = np.array([playable(kk, steps) for kk in k], bool)
     clip_i, slot, j, k = clip_i[keep], slot[keep], j[keep], k[keep]
     ball = schedule.ball[clip_i, slot]
     pos, vel, spin = moved.pos[ball].copy(), moved.vel[ball].copy(), moved.spin[ball].copy()
@@ -308,9 +329,9 @@ def contact_outcomes(embedding: MotionEmbedding, task: TaskConfig, expert: Exper
         a = to_fly > n
         pos[a], vel[a], spin[a], _ = flight.step(pos[a], vel[a], spin[a], dt)
     m = len(k)
-    balls = BallRound(m, flight, character.humanoid.racket.contact_head(flight.params), task.rules)
+    flying = BallRound(m, flight, character.humanoid.racket.contact_head(flight.params), task.rules)
     root = expert.root[clips[clip_i]].double().numpy()
-    balls.launch(np.ones(m, bool), pos, vel, spin, np.zeros((m, 2)), np.ones(m, bool), root[np.arange(m), k - 2, :2], np.zeros(m, int))
+    flying.launch(np.ones(m, bool), pos, vel, spin, np.zeros((m, 2)), np.ones(m, bool), root[np.arange(m), k - 2, :2], np.zeros(m, int))
     # The four head poses of each met contact, in the entries' order (k-2 .. k+1).
     where = {(i, jj): n for n, (i, jj) in enumerate(zip(e[::4, 0], e[::4, 1]))}
     first = 4 * np.array([where[(i, jj)] for i, jj in zip(clip_i, j)], int)
@@ -318,10 +339,10 @@ def contact_outcomes(embedding: MotionEmbedding, task: TaskConfig, expert: Exper
     for step in range(3):
         a, b = first + step, first + step + 1
         c, q = swept_heads(centres[a], quats[a], centres[b], quats[b], substeps)
-        balls.estimate_returns(balls.fly_frame(c, q, dt, root[np.arange(m), k - 1 + step, :2], stroke))
+        flying.estimate_returns(flying.fly_frame(c, q, dt, root[np.arange(m), k - 1 + step, :2], stroke))
     for n, (i, jj) in enumerate(zip(clip_i, j)):
-        landed[i][jj] = balls.returned[n] and balls.estimated_in[n]
-        landing[i][jj] = balls.estimated_bounce[n]
+        landed[i][jj] = flying.returned[n] and flying.estimated_in[n]
+        landing[i][jj] = flying.estimated_bounce[n]
     return landed, landing
 
 
@@ -487,16 +508,15 @@ def run(args: PretrainArgs) -> dict:
     flight = ball_flight(task.surface, task.physics_hz)
     launch_cfg = dataclasses.replace(task.launch, physics_dt=1.0 / task.physics_hz, toward=-1)
     source = sample_launches(args.launch_pool, np.random.default_rng(args.seed), launch_cfg, flight)
-    substeps = task.physics_hz // round(embedding.fps)
+    balls = meeting_pool(source, flight, embedding.fps, task.physics_hz // round(embedding.fps), args.rules, task.rules.max_incoming_s)
     aim_stats = {}
     if args.aim:
         window = args.aim_rules.window
-        choice = search(lambda c, k, o: contact_outcomes(embedding, task, expert, c, k, o, source, args.rules, window),
+        choice = search(lambda c, k, o: contact_outcomes(embedding, task, expert, c, k, o, balls, window),
                         expert.contacts, expert.actions.shape[1], task, args.aim_rules, np.random.default_rng(args.seed), args.progress_bar)
         expert = aimed(embedding, task, expert, choice, window)
         aim_stats = {"aim": choice.stats()}
-    moved, schedule, missing = meeting_balls(source, flight, embedding.fps, substeps, expert.racket.numpy(), expert.contacts, args.rules,
-                                             task.rules.max_incoming_s, flight.params.radius_m)
+    moved, schedule, missing = meeting_balls(balls, expert.racket.numpy(), expert.contacts)
     # Pass 1: where each met ball goes; pass 2: the same play, asked for exactly that.
     first = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
     good = first.outcome["in"]

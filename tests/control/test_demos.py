@@ -3,7 +3,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from tennislab.control.demos import NEVER, MeetingRules, PretrainArgs, meeting_balls, run
+from tennislab.control.demos import NEVER, MeetingRules, PretrainArgs, meeting_balls, meeting_pool, run
 from tennislab.control.env import stage_task
 from tennislab.physics.launcher import sample_launches
 from tennislab.physics.world import NET
@@ -17,7 +17,7 @@ def test_a_moved_launcher_ball_meets_the_racket_halfway_through_the_contact_step
     contact, point = 60, np.array([0.6, -11.8, 0.95])
     racket = torch.as_tensor(np.tile(point, (90, 1)))[None]
     racket[0, contact] += torch.tensor([0.0, 0.2, 0.0], dtype=torch.float64)  # the head swings forward through the step
-    moved, schedule, missing = meeting_balls(pool, flight, 30.0, 12, racket.numpy(), [[contact]], MeetingRules(), 3.5, flight.params.radius_m)
+    moved, schedule, missing = meeting_balls(meeting_pool(pool, flight, 30.0, 12, MeetingRules(), 3.5), racket.numpy(), [[contact]])
     assert missing == 0 and len(moved.pos) == 1
     launch = int(schedule.frame[0, 0])
     assert 1 <= launch < contact and schedule.frame[0, 1] == NEVER and schedule.contact[0, 0] == 0
@@ -73,13 +73,14 @@ def test_the_aim_search_plays_a_contact_exactly_as_the_environment_does():
     flight = ball_flight(task.surface, task.physics_hz)
     pool = sample_launches(1024, np.random.default_rng(0), dataclasses.replace(task.launch, physics_dt=1 / 360, toward=-1), flight)
     window = AimRules().window
+    balls = meeting_pool(pool, flight, 30.0, 12, MeetingRules(), 3.5)
     for delta in (0.0, 0.3):
         offsets = [np.tile([delta, -delta, delta], (len(k), 1)) for k in expert.contacts]
-        landed, landing = contact_outcomes(embedding, task, expert, np.arange(len(clips)), expert.contacts, offsets, pool, MeetingRules(), window)
+        landed, landing = contact_outcomes(embedding, task, expert, np.arange(len(clips)), expert.contacts, offsets, balls, window)
         actions = offset_actions(expert.actions, expert.contacts, offsets, window, embedding.latent_dim)
         racket, root, rotations = replay(embedding, task, expert.start, actions)
         shifted = dataclasses.replace(expert, actions=actions, racket=racket, root=root, rotations=rotations)
-        moved, schedule, _ = meeting_balls(pool, flight, 30.0, 12, racket.numpy(), expert.contacts, MeetingRules(), 3.5, flight.params.radius_m)
+        moved, schedule, _ = meeting_balls(balls, racket.numpy(), expert.contacts)
         played = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), shifted)
         clip_i, slot = np.nonzero(schedule.contact >= 0)
         assert len(clip_i) >= 2
