@@ -101,7 +101,8 @@ class PretrainArgs:
     on 30 min of rh1 / lh2 rallies: the aimed demonstrations land 89 % / 81 % in, but the cloned
     policy hits fewer balls (protocol hit rate 0.14 / 0.19 against 0.23 / 0.30 without aim) and
     lands no more in (0 / 0.001): a 0.03 rad error in the corrections halves the aimed in-rate and a
-    frame of timing error leaves none, far finer than cloning reproduces. Hence off by default."""
+    frame of timing error leaves none (scripts/aim_sensitivity.py), far finer than cloning
+    reproduces. Hence off by default."""
     aim_rules: AimRules = dataclasses.field(default_factory=AimRules)
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
