@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Optional
 
 import torch
 from torch import nn
@@ -45,11 +46,20 @@ class ModelConfig:
     player to a ball elsewhere (measured: the best latents a per-frame optimiser finds leave the
     root of a held-out rally 0.58 m from its data on average). Checkpoints without this field
     were trained globally and load with it off."""
+    court_cue_noise: Optional[float] = None
+    """with plane_invariant: None, the networks see nothing of the court position; a value, they
+    see the root's court x, y as a coarse cue, blurred in training by Gaussian noise of this
+    standard deviation (in the normaliser's units, i.e. the data's spread of x, y). A sharp cue
+    ties each motion to where it stood in the data (the globally conditioned MVAE); none lets
+    random latents wander off the court; a blurred one can only say roughly where the player is,
+    enough to lean back toward where the data stood, too little to snap to it."""
 
     def validate(self) -> None:
         for name in ("latent_dim", "encoder_hidden", "num_experts", "expert_hidden", "gate_hidden"):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.court_cue_noise is not None and (self.court_cue_noise < 0 or not self.plane_invariant):
+            raise ValueError("court_cue_noise must be >= 0 and needs plane_invariant")
 
 
 class ExpertLayer(nn.Module):
@@ -95,7 +105,12 @@ class MotionVAE(nn.Module):
         shift = torch.zeros_like(condition[..., :2])
         if self.config.plane_invariant:
             shift = condition[..., :2]
-            condition = torch.cat([torch.zeros_like(shift), condition[..., 2:]], dim=-1)
+            noise = self.config.court_cue_noise
+            if noise is None:
+                cue = torch.zeros_like(shift)
+            else:
+                cue = shift + noise * torch.randn_like(shift) if self.training else shift
+            condition = torch.cat([cue, condition[..., 2:]], dim=-1)
         return condition, shift
 
     def encode(self, pose: Tensor, condition: Tensor) -> tuple[Tensor, Tensor]:

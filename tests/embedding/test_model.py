@@ -1,3 +1,4 @@
+import pytest
 import torch
 
 from tennislab.embedding.features import PHASE_DIM, POSE_DIM
@@ -76,6 +77,29 @@ def test_plane_invariant_model_moves_with_the_player():
     # a globally conditioned model does see the shift
     glob = MotionVAE(ModelConfig(**{**SMALL.__dict__, "plane_invariant": False}))
     assert (glob.decode(z, condition + shift)[:, 2:] - glob.decode(z, condition)[:, 2:]).abs().max() > 1e-3
+
+
+def test_the_court_cue_is_blurred_in_training_and_sharp_in_use():
+    """With a court cue the networks do see where the player stands: exactly when rolled out,
+    through noise in training; the decoded root still moves with the previous one."""
+    torch.manual_seed(0)
+    model = MotionVAE(ModelConfig(**{**SMALL.__dict__, "court_cue_noise": 0.5}))
+    condition, z = torch.randn(4, POSE_DIM), torch.randn(4, 8)
+    shift = torch.zeros(POSE_DIM)
+    shift[:2] = torch.tensor([1.5, -0.7])
+    model.eval()
+    a, b = model.decode(z, condition), model.decode(z, condition + shift)
+    assert torch.equal(a, model.decode(z, condition))
+    assert (b[:, 2:] - a[:, 2:]).abs().max() > 1e-3
+    model.train()
+    assert (model.decode(z, condition) - model.decode(z, condition)).abs().max() > 1e-4
+    sharp = MotionVAE(ModelConfig(**{**SMALL.__dict__, "court_cue_noise": 0.0}))
+    sharp.load_state_dict(model.state_dict())
+    model.eval()
+    assert torch.allclose(sharp.decode(z, condition), model.decode(z, condition))
+    for bad in ({"court_cue_noise": -0.1}, {"court_cue_noise": 0.5, "plane_invariant": False}):
+        with pytest.raises(ValueError):
+            MotionVAE(ModelConfig(**{**SMALL.__dict__, **bad}))
 
 
 def test_checkpoints_from_before_plane_invariance_load_global():

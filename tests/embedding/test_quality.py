@@ -24,10 +24,13 @@ def test_shipped_checkpoint_rolls_out_30_seconds_upright_and_smooth(style):
     q = rollout_quality(embedding, seconds=30.0, rollouts=4, seed=11)
     assert q.finite
     assert q.upright_fraction >= 0.93
-    # Nothing ties a plane-invariant MVAE to where the data stood: random latents wander off the
-    # court (see the manifests), but any latent sequence a controller picks is reachable from
-    # anywhere, and the motion is smoother than the data.
+    # A plane-invariant MVAE takes any latent sequence a controller picks from anywhere, and its
+    # motion is smoother than the data. Without a court cue nothing ties it to where the data
+    # stood and random latents wander off the court (see the manifests); with the blurred cue
+    # they stay on it (measured 0.95-0.99 for 4 rollouts, 0.56 without the cue).
     assert embedding.model.config.plane_invariant
+    if embedding.model.config.court_cue_noise is not None:
+        assert q.on_court_fraction >= 0.9
     reach = json.loads((MODELS / style / "manifest.json").read_text())["metrics"]["latent_reach"]
     assert reach["clips"] > 0 and reach["root_error_mean_m"] < 0.1
     assert q.jitter < q.data_jitter
