@@ -6,14 +6,14 @@ Replays a few minutes of generated rallies through a style's MVAE, aims every co
 - the in-rate when every contact is met a frame early or late;
 - how fast the racket head moves and how far its face turns over the contact step.
 
-Usage: .venv/bin/python scripts/aim_sensitivity.py [--style rh1] [--minutes 4] [--seed 0]
+Usage: .venv/bin/python scripts/aim_sensitivity.py [--style rh1] [--embedding MVAE] [--minutes 4] [--seed 0]
+(--embedding: default, the style's shipped MVAE)
 Prints one JSON object. About 2 minutes on one core for 4 minutes of rallies.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 from pathlib import Path
 
@@ -22,31 +22,24 @@ import torch
 
 from tennislab.control.aiming import AimRules, search
 from tennislab.control.character import KinematicCharacter
-from tennislab.control.demos import PretrainArgs, contact_outcomes, demonstration_task, expert_actions, meeting_pool
+from tennislab.control.demos import PretrainArgs, contact_outcomes, demonstrations
 from tennislab.control.train import embedding_path
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.kinematics.rotations import quat_apply
-from tennislab.motion.generator import generate_clips
-from tennislab.physics.launcher import sample_launches
-from tennislab.sim.world import ball_flight
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--style", default="rh1")
+    parser.add_argument("--embedding", type=Path, default=None)
     parser.add_argument("--minutes", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
     opts = parser.parse_args()
     torch.set_num_threads(1)
-    embedding = MotionEmbedding.load(embedding_path(opts.style))
+    embedding = MotionEmbedding.load(opts.embedding or embedding_path(opts.style))
     args = PretrainArgs(out=Path("unused"), style=opts.style, minutes=opts.minutes, seed=opts.seed, progress_bar=False)
-    clips = [c for c in generate_clips(opts.style, opts.minutes, opts.seed) if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
-    task = demonstration_task(args, len(clips))
-    expert = expert_actions(embedding, task, clips, args.fit_iterations, args.fit_batch, progress=False)
-    flight = ball_flight(task.surface, task.physics_hz)
-    launch_cfg = dataclasses.replace(task.launch, physics_dt=1.0 / task.physics_hz, toward=-1)
-    source = sample_launches(args.launch_pool, np.random.default_rng(opts.seed), launch_cfg, flight)
-    balls = meeting_pool(source, flight, embedding.fps, task.physics_hz // round(embedding.fps), args.rules, task.rules.max_incoming_s)
+    demos = demonstrations(embedding, args)
+    clips, task, expert, balls = demos.clips, demos.task, demos.expert, demos.balls
     rules = AimRules()
 
     def evaluate(clip_rows, contacts, offsets):
@@ -76,7 +69,7 @@ def main() -> None:
     angle = torch.rad2deg(torch.arccos((turn[0] * turn[1]).sum(-1).clamp(-1, 1))).numpy()
     head_speed = ((speed[1] - speed[0]).norm(dim=-1) * embedding.fps).numpy()
     print(json.dumps({
-        "style": opts.style, "minutes": opts.minutes, "seed": opts.seed, "contacts": len(pairs), "aim": choice.stats(),
+        "style": opts.style, "embedding": str(opts.embedding or embedding_path(opts.style)), "minutes": opts.minutes, "seed": opts.seed, "contacts": len(pairs), "aim": choice.stats(),
         "in_rate_with_offset_noise_rad": noise, "in_rate_with_timing_error_frames": timing,
         "face_turn_deg_per_frame": {"p10": float(np.percentile(angle, 10)), "median": float(np.median(angle)), "p90": float(np.percentile(angle, 90))},
         "head_speed_m_s": {"p10": float(np.percentile(head_speed, 10)), "median": float(np.median(head_speed)), "p90": float(np.percentile(head_speed, 90))},

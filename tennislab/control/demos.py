@@ -489,6 +489,31 @@ def clone(trainer: Trainer, obs: torch.Tensor, actions: torch.Tensor, returns: t
     return history[-1] | {"epochs": epochs, "rows": int(train.sum())}
 
 
+@dataclasses.dataclass
+class Demonstrations:
+    """A pretrain run's generated return points, replayed through the MVAE, and the launcher balls
+    that can be moved to meet their contacts."""
+
+    clips: list[MotionClip]
+    task: TaskConfig
+    expert: Expert
+    balls: MeetingPool
+
+
+def demonstrations(embedding: MotionEmbedding, args: PretrainArgs) -> Demonstrations:
+    """The return points of `args.minutes` of generated rallies of `args.style` (seed `args.seed`)."""
+    clips = [c for c in generate_clips(args.style, args.minutes, args.seed) if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
+    if not clips:
+        raise UserError("no return points were generated: raise --minutes")
+    task = demonstration_task(args, len(clips))
+    expert = expert_actions(embedding, task, clips, args.fit_iterations, args.fit_batch, args.progress_bar)
+    flight = ball_flight(task.surface, task.physics_hz)
+    launch_cfg = dataclasses.replace(task.launch, physics_dt=1.0 / task.physics_hz, toward=-1)
+    source = sample_launches(args.launch_pool, np.random.default_rng(args.seed), launch_cfg, flight)
+    balls = meeting_pool(source, flight, embedding.fps, task.physics_hz // round(embedding.fps), args.rules, task.rules.max_incoming_s)
+    return Demonstrations(clips=clips, task=task, expert=expert, balls=balls)
+
+
 def run(args: PretrainArgs) -> dict:
     if (args.out / LATEST).exists():
         raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
@@ -500,16 +525,8 @@ def run(args: PretrainArgs) -> dict:
     embedding = MotionEmbedding.load(embedding_file)
     if embedding.style != args.style:
         raise UserError(f"{embedding_file} is a {embedding.style} motion VAE, not {args.style}")
-    clips = [c for c in generate_clips(args.style, args.minutes, args.seed) if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
-    if not clips:
-        raise UserError("no return points were generated: raise --minutes")
-    task = demonstration_task(args, len(clips))
-    expert = expert_actions(embedding, task, clips, args.fit_iterations, args.fit_batch, args.progress_bar)
-
-    flight = ball_flight(task.surface, task.physics_hz)
-    launch_cfg = dataclasses.replace(task.launch, physics_dt=1.0 / task.physics_hz, toward=-1)
-    source = sample_launches(args.launch_pool, np.random.default_rng(args.seed), launch_cfg, flight)
-    balls = meeting_pool(source, flight, embedding.fps, task.physics_hz // round(embedding.fps), args.rules, task.rules.max_incoming_s)
+    demos = demonstrations(embedding, args)
+    clips, task, expert, balls = demos.clips, demos.task, demos.expert, demos.balls
     aim_stats = {}
     if args.aim:
         window = args.aim_rules.window
