@@ -53,6 +53,14 @@ class ModelConfig:
     ties each motion to where it stood in the data (the globally conditioned MVAE); none lets
     random latents wander off the court; a blurred one can only say roughly where the player is,
     enough to lean back toward where the data stood, too little to snap to it."""
+    court_cue_gain: float = 1.0
+    """with court_cue_noise: in use (not in training) the cue is multiplied by this. Above 1 the
+    networks are told the player stands further from the middle of the data than it does, so they
+    lean back toward it harder. Training never sees it, so it may be changed on a trained model
+    (`tennislab embed train ... --resume --model.court-cue-gain G` re-measures at the same step).
+    Measured on rh1's cue MVAE (16 random-latent 30 s rollouts, seeds 2 and 3): on court 0.92 at
+    gain 1, 0.98 at 2, 3 and 4; jitter 0.67, 0.68, 0.72, 0.73 (data 0.74); latent reach 2.9 cm
+    at 1, 2 and 3. The shipped MVAEs use 2."""
 
     def validate(self) -> None:
         for name in ("latent_dim", "encoder_hidden", "num_experts", "expert_hidden", "gate_hidden"):
@@ -60,6 +68,8 @@ class ModelConfig:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.court_cue_noise is not None and (self.court_cue_noise < 0 or not self.plane_invariant):
             raise ValueError("court_cue_noise must be >= 0 and needs plane_invariant")
+        if self.court_cue_gain <= 0 or (self.court_cue_gain != 1.0 and self.court_cue_noise is None):
+            raise ValueError("court_cue_gain must be positive and needs court_cue_noise")
 
 
 class ExpertLayer(nn.Module):
@@ -109,7 +119,7 @@ class MotionVAE(nn.Module):
             if noise is None:
                 cue = torch.zeros_like(shift)
             else:
-                cue = shift + noise * torch.randn_like(shift) if self.training else shift
+                cue = shift + noise * torch.randn_like(shift) if self.training else self.config.court_cue_gain * shift
             condition = torch.cat([cue, condition[..., 2:]], dim=-1)
         return condition, shift
 

@@ -315,7 +315,8 @@ def _load_resume(cfg: TrainConfig) -> dict:
         raise UserError(f"--resume: no {path} to resume from")
     state = torch.load(path, map_location="cpu", weights_only=True)
     saved = state["config"]
-    if ModelConfig(**saved["model"]) != cfg.model:
+    # The gain of the court cue acts only in use, so a trained model may take another one.
+    if dataclasses.replace(ModelConfig(**saved["model"]), court_cue_gain=cfg.model.court_cue_gain) != cfg.model:
         raise UserError(f"--resume: model differs from the run being resumed ({saved['model']} there, {to_dict(cfg)['model']} now)")
     for key in ("window", "batch_size", "dataset", "style", "seed", "labelled_fraction", "held_out_fraction"):
         if saved[key] != to_dict(cfg)[key]:

@@ -97,9 +97,35 @@ def test_the_court_cue_is_blurred_in_training_and_sharp_in_use():
     sharp.load_state_dict(model.state_dict())
     model.eval()
     assert torch.allclose(sharp.decode(z, condition), model.decode(z, condition))
-    for bad in ({"court_cue_noise": -0.1}, {"court_cue_noise": 0.5, "plane_invariant": False}):
+    for bad in ({"court_cue_noise": -0.1}, {"court_cue_noise": 0.5, "plane_invariant": False},
+                {"court_cue_gain": 2.0}, {"court_cue_noise": 0.5, "court_cue_gain": 0.0}):
         with pytest.raises(ValueError):
             MotionVAE(ModelConfig(**{**SMALL.__dict__, **bad}))
+
+
+def test_the_court_cue_gain_scales_the_cue_in_use_only():
+    """A gain g makes the networks see a player at court cue c as one at g * c when rolled out;
+    training (whose cue is noisy) is untouched, so the trained weights need no change."""
+    torch.manual_seed(0)
+    plain = MotionVAE(ModelConfig(**{**SMALL.__dict__, "court_cue_noise": 0.5}))
+    gained = MotionVAE(ModelConfig(**{**SMALL.__dict__, "court_cue_noise": 0.5, "court_cue_gain": 3.0}))
+    gained.load_state_dict(plain.state_dict())
+    plain.eval()
+    gained.eval()
+    condition, z = torch.randn(4, POSE_DIM), torch.randn(4, 8)
+    tripled = condition.clone()
+    tripled[:, :2] *= 3.0
+    a, b = gained.decode(z, condition), plain.decode(z, tripled)
+    # the same motion, but each decoded from (and added back to) its own root position
+    assert torch.allclose(a[:, 2:], b[:, 2:], atol=1e-5)
+    assert torch.allclose(a[:, :2] - condition[:, :2], b[:, :2] - tripled[:, :2], atol=1e-5)
+    assert (a[:, 2:] - plain.decode(z, condition)[:, 2:]).abs().max() > 1e-3
+    for model in (plain, gained):
+        model.train()
+    torch.manual_seed(1)
+    c = plain.decode(z, condition)
+    torch.manual_seed(1)
+    assert torch.equal(c, gained.decode(z, condition))
 
 
 def test_checkpoints_from_before_plane_invariance_load_global():

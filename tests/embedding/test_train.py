@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import pytest
@@ -7,6 +8,8 @@ from tennislab.embedding.model import ModelConfig
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.embedding.train import TrainConfig, resume_path, sampling_probability, train
 from tennislab.errors import UserError
+
+from .conftest import TINY
 
 def test_scheduled_sampling_ramps_between_the_fractions(tmp_path):
     cfg = TrainConfig(dataset=tmp_path, out=tmp_path / "m.pt", steps=1000)
@@ -47,6 +50,20 @@ def test_resume_continues_where_it_stopped(rally_dataset, tmp_path, tiny_config)
         train(tiny_config(rally_dataset, out, steps=40, window=5, resume=True))
     with pytest.raises(UserError, match="no .* to resume"):
         train(tiny_config(rally_dataset, tmp_path / "other.pt", resume=True))
+
+
+def test_a_resume_may_change_the_court_cue_gain_and_remeasures(rally_dataset, tmp_path, tiny_config):
+    out = tmp_path / "m.pt"
+    cue = dataclasses.replace(TINY, court_cue_noise=1.0)
+    first = train(tiny_config(rally_dataset, out, model=cue, steps=20, checkpoint_every=10, quality_seconds=1.0))
+    again = train(tiny_config(rally_dataset, out, model=dataclasses.replace(cue, court_cue_gain=3.0), steps=20,
+                              checkpoint_every=10, quality_seconds=1.0, resume=True))
+    loaded = MotionEmbedding.load(out)
+    assert loaded.model.config.court_cue_gain == 3.0 and loaded.info["metrics"]["steps"] == 20
+    assert loaded.info["metrics"]["rollout"] != first.info["metrics"]["rollout"]
+    assert torch.equal(first.model.experts[0].weight, again.model.experts[0].weight)
+    with pytest.raises(UserError, match="model differs"):
+        train(tiny_config(rally_dataset, out, model=dataclasses.replace(cue, court_cue_noise=0.5), steps=20, resume=True))
 
 
 def test_bad_configs_are_user_errors(rally_dataset, tmp_path, tiny_config):
