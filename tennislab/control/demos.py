@@ -46,6 +46,7 @@ from tennislab.humanoid.skeleton import joint_offsets
 from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.generator import generate_clips
+from tennislab.motion.generator.assemble import Swings
 from tennislab.physics.launcher import Launch, sample_launches
 from tennislab.rl.ppo import LATEST, PPOConfig, Trainer
 from tennislab.rl.vecenv import RslVecEnv, policy_observation
@@ -78,6 +79,8 @@ class PretrainArgs:
     minutes: float = 30.0
     """generated rallies to demonstrate (serve points are left out: episodes start in a ready pose)"""
     seed: int = 0
+    swings: Swings = "keyed"
+    """the generator's swings (tennislab.motion.generator.aim): use the ones the MVAE was trained on"""
     episode_frames: int = 300
     """demonstrations are cut to one episode"""
     fit_iterations: int = 12
@@ -502,7 +505,8 @@ class Demonstrations:
 
 def demonstrations(embedding: MotionEmbedding, args: PretrainArgs) -> Demonstrations:
     """The return points of `args.minutes` of generated rallies of `args.style` (seed `args.seed`)."""
-    clips = [c for c in generate_clips(args.style, args.minutes, args.seed) if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
+    clips = [c for c in generate_clips(args.style, args.minutes, args.seed, args.swings)
+             if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
     if not clips:
         raise UserError("no return points were generated: raise --minutes")
     task = demonstration_task(args, len(clips))

@@ -8,7 +8,7 @@ per-frame pelvis, hinge angles and the frames where the free hand should hold th
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 
@@ -18,6 +18,10 @@ from tennislab.motion.generator.footwork import Plant
 from tennislab.motion.generator.plan import FPS, PointPlan
 from tennislab.motion.generator.poses import TEMPLATES, RacketPoints, template_angles
 from tennislab.motion.generator.styles import Style
+
+Swings = Literal["keyed", "aimed"]
+"""keyed: the swing passes contact as the key poses' cubic gives; aimed: the face and the head's
+path at contact are chosen to return a typical ball deep into the far court (generator.aim)"""
 
 SPLIT_LANDING_S = 0.133
 """split-step landing after the opponent's contact (facts.md)"""
@@ -58,11 +62,14 @@ def _face_normal(stroke: str, rng: np.random.Generator) -> np.ndarray:
 class PointBuilder:
     """Keys, feet and pelvis of one point for one style (right-handed frame)."""
 
-    def __init__(self, style: Style, plan: PointPlan, rng: np.random.Generator, offsets: np.ndarray):
+    def __init__(self, style: Style, plan: PointPlan, rng: np.random.Generator, offsets: np.ndarray, swings: Swings = "keyed"):
         self.style = style
         self.plan = plan
         self.rng = rng
         self.offsets = offsets
+        self.swings = swings
+        self.steered: dict[int, np.ndarray] = {}
+        """key index -> its (pelvis, hinge angles) tangent, where generator.aim steered it"""
         rest = rest_positions(style.shape)
         self.scale = style.shape.height_m / 1.85
         self.rest_z = float(rest[0, 2])
@@ -101,8 +108,10 @@ class PointBuilder:
                 after = [(0.38 * tau, "follow", True)]
             for dt, phase, hold in timeline:
                 self.keys.append(Key(tc + dt, self._template(shot.stroke, phase), hold, root))
+            # An aimed contact sits halfway through the control step that ends on its frame (aim.py).
+            t_key = tc - 0.5 / FPS if self.swings == "aimed" and shot.stroke != "serve" else tc
             self.keys.append(
-                Key(tc, self._template(shot.stroke, "contact"), False, root, contact=shot.contact,
+                Key(t_key, self._template(shot.stroke, "contact"), False, root, contact=shot.contact,
                     normal=_face_normal(shot.stroke, rng), root_free=True, shot=i)
             )
             for dt, phase, hold in after:
@@ -121,18 +130,17 @@ class PointBuilder:
 
     def contact_requests(self, racket: RacketPoints) -> list[tuple]:
         """KeyBatch rows (see poses.KeyBatch field order) for this point's contact keys."""
-        rows = []
-        for key in self.keys:
-            if key.shot is None:
-                continue
-            free = TEMPLATES[key.template].free_hand
-            z_max = self.rest_z + 0.2 * self.scale if key.template == "serve_contact" else self.stance_z_max
-            rows.append((
-                key.root, key.pelvis, key.angles, key.contact, 1.0, key.normal, 1.0,
-                racket.upper_grip if free == "handle" else racket.throat, float(free is not None), True, z_max,
-                self.stance_z_max - 0.12 * self.scale,
-            ))
-        return rows
+        return [self.contact_request(key, racket) for key in self.keys if key.shot is not None]
+
+    def contact_request(self, key: Key, racket: RacketPoints, normal_weight: float = 1.0) -> tuple:
+        """The KeyBatch row of one contact key, as it stands now."""
+        free = TEMPLATES[key.template].free_hand
+        z_max = self.rest_z + 0.2 * self.scale if key.template == "serve_contact" else self.stance_z_max
+        return (
+            key.root, key.pelvis, key.angles, key.contact, 1.0, key.normal, normal_weight,
+            racket.upper_grip if free == "handle" else racket.throat, float(free is not None), True, z_max,
+            self.stance_z_max - 0.12 * self.scale,
+        )
 
     def accept(self, roots: np.ndarray, pelvis: np.ndarray, angles: np.ndarray) -> None:
         """Take the solved contact keys (in contact_requests order)."""
@@ -140,10 +148,15 @@ class PointBuilder:
             key.root, key.pelvis, key.angles = r, p, a
 
     # ---- motion -----------------------------------------------------------------------------
-    def upper_body(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Pelvis (T, 3) and hinge angles (T, 24, 3) by cubic Hermite between the keys."""
+    def key_values(self) -> np.ndarray:
+        """(K, 75) each key's pelvis (yaw, lean, roll) and hinge angles, flattened."""
+        return np.stack([np.concatenate([k.pelvis, k.angles.reshape(-1)]) for k in self.keys])
+
+    def key_tangents(self) -> np.ndarray:
+        """(K, 75) the cubic's velocity at each key, per second of key time (before the swing's
+        re-timing multiplies it by SWING_WARP at contact): the steered ones where aim.py set them."""
         times = np.array([k.time for k in self.keys])
-        values = np.stack([np.concatenate([k.pelvis, k.angles.reshape(-1)]) for k in self.keys])
+        values = self.key_values()
         hold = np.array([k.hold for k in self.keys])
         tangents = np.zeros_like(values)
         inner = np.arange(1, len(times) - 1)
@@ -152,7 +165,17 @@ class PointBuilder:
         after = (values[inner + 1] - values[inner]) / (times[inner + 1] - times[inner])[:, None]
         fastest = np.where(before * after > 0, np.sign(before) * np.minimum(np.abs(before), np.abs(after)) * SWING_GAIN, 0.0)
         tangents[inner] = np.where(hold[inner, None], 0.0, fastest)
-        t = self._swing_time(t, times, hold)
+        for i, tangent in self.steered.items():
+            tangents[i] = tangent
+        return tangents
+
+    def upper_body(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Pelvis (T, 3) and hinge angles (T, 24, 3) by cubic Hermite between the keys."""
+        times = np.array([k.time for k in self.keys])
+        values = self.key_values()
+        hold = np.array([k.hold for k in self.keys])
+        tangents = self.key_tangents()
+        t = self.swing_time(t)
         idx = np.clip(np.searchsorted(times, t, side="right") - 1, 0, len(times) - 2)
         h = (times[idx + 1] - times[idx])[:, None]
         s = np.clip((t[:, None] - times[idx, None]) / h, 0.0, 1.0)
@@ -160,13 +183,15 @@ class PointBuilder:
         out = h00 * values[idx] + h10 * h * tangents[idx] + h01 * values[idx + 1] + h11 * h * tangents[idx + 1]
         return out[:, :3], out[:, 3:].reshape(len(t), NUM_JOINTS, 3)
 
-    def _swing_time(self, t: np.ndarray, times: np.ndarray, hold: np.ndarray) -> np.ndarray:
+    def swing_time(self, t: np.ndarray) -> np.ndarray:
         """Re-time each swing (from the hold key before a contact to the hold key after it) so it
         accelerates into contact and decelerates out of it, SWING_WARP times faster at contact
         (monotone for SWING_WARP <= 3).
 
         Only the timing changes, not the path through the keys, and contact stays on its frame."""
-        warped = t.copy()
+        times = np.array([k.time for k in self.keys])
+        hold = np.array([k.hold for k in self.keys])
+        warped = np.array(t, dtype=float)
         g = SWING_WARP
         for i, key in enumerate(self.keys):
             if key.shot is None:

@@ -23,7 +23,8 @@ from tennislab.kinematics.fk import forward_kinematics
 from tennislab.kinematics.rotations import matrix_to_quat, quat_to_matrix
 from tennislab.motion.clip import Contact, MotionClip
 from tennislab.motion.dataset import write_dataset
-from tennislab.motion.generator.assemble import PointBuilder
+from tennislab.motion.generator.aim import aim_swings, with_met_contacts
+from tennislab.motion.generator.assemble import PointBuilder, Swings
 from tennislab.motion.generator.footwork import LEG_REACH, foot_tracks, leg_ik, leg_length, min_jerk, reach_limited_height, two_bone_ik
 from tennislab.motion.generator.plan import FPS, plan_point
 from tennislab.motion.generator.poses import KeyBatch, local_rotations, pelvis_quat, racket_points, solve_key_poses
@@ -45,6 +46,10 @@ class GenerateArgs:
     minutes: float = 30.0
     """total length of motion to generate"""
     seed: int = 0
+    swings: Swings = "keyed"
+    """keyed: swings pass contact as their key poses give (their returns of a typical ball 1 % in:
+    scripts/swing_returns.py); aimed: the face and the head's path at contact are solved to send a
+    typical ball deep into the far court (tennislab.motion.generator.aim)"""
 
 
 def _rng(style: Style, seed: int, batch: int) -> np.random.Generator:
@@ -117,17 +122,19 @@ def mirror_clip_arrays(root: np.ndarray, rotations: np.ndarray) -> tuple[np.ndar
     return root, rot
 
 
-def generate_clips(style_code: str, minutes: float, seed: int = 0) -> Iterator[MotionClip]:
+def generate_clips(style_code: str, minutes: float, seed: int = 0, swings: Swings = "keyed") -> Iterator[MotionClip]:
     """Generated points of one style, one clip each, until `minutes` of motion have been produced
     (checked here, before anything is generated)."""
     if style_code not in STYLES:
         raise UserError(f"unknown style {style_code!r}; choose one of {', '.join(STYLES)}")
     if not (minutes > 0 and np.isfinite(minutes)):
         raise UserError(f"--minutes must be a positive number, got {minutes}")
-    return _generate(STYLES[style_code], minutes, seed)
+    if swings not in ("keyed", "aimed"):
+        raise UserError(f"swings must be 'keyed' or 'aimed', got {swings!r}")
+    return _generate(STYLES[style_code], minutes, seed, swings)
 
 
-def _generate(style: Style, minutes: float, seed: int) -> Iterator[MotionClip]:
+def _generate(style: Style, minutes: float, seed: int, swings: Swings) -> Iterator[MotionClip]:
     style_code = style.code
     offsets = joint_offsets(style.shape)
     grip = GRIPS[style_code]
@@ -140,7 +147,7 @@ def _generate(style: Style, minutes: float, seed: int) -> Iterator[MotionClip]:
         builders = []
         while produced < minutes * 60.0 and len(builders) < POINTS_PER_BATCH:
             plan = plan_point(style, rng)
-            builders.append(PointBuilder(style, plan, rng, offsets))
+            builders.append(PointBuilder(style, plan, rng, offsets, swings))
             produced += plan.num_frames / FPS
         requests = [b.contact_requests(racket) for b in builders]
         batch = KeyBatch(*(np.array(c) for c in zip(*(row for rows in requests for row in rows))))
@@ -150,15 +157,19 @@ def _generate(style: Style, minutes: float, seed: int) -> Iterator[MotionClip]:
             stop = start + len(rows)
             b.accept(solved.root[start:stop], solved.pelvis[start:stop], solved.angles[start:stop])
             start = stop
+        if swings == "aimed":
+            # Its own stream, so that the keyed motion of a seed stays what it was.
+            aim_swings(builders, offsets, racket, np.random.default_rng([seed, list(STYLES).index(style_code), batch_index, 1]))
         for b in builders:
             motion = _point_motion(b, offsets, racket)
             attach_free_hand(motion, offsets)
-            yield _to_clip(style, b, motion, seed, clip_index, grip)
+            clip = _to_clip(style, b, motion, seed, clip_index, grip, swings)
+            yield with_met_contacts(clip, grip) if swings == "aimed" else clip
             clip_index += 1
         batch_index += 1
 
 
-def _to_clip(style: Style, builder: PointBuilder, motion: dict, seed: int, index: int, grip: str) -> MotionClip:
+def _to_clip(style: Style, builder: PointBuilder, motion: dict, seed: int, index: int, grip: str, swings: Swings) -> MotionClip:
     plan = builder.plan
     root, rotations = motion["root"], motion["rotations"]
     contacts = [Contact(frame=f, own=False) for f in plan.opponent_frames if 0 <= f < plan.num_frames]
@@ -173,7 +184,8 @@ def _to_clip(style: Style, builder: PointBuilder, motion: dict, seed: int, index
     return MotionClip(
         fps=FPS, root_pos=root, rotations=rotations, shape=style.shape, source="generated", player=style.player,
         handedness=style.handedness, backhand=style.backhand, contacts=contacts,
-        meta={"name": f"{style.code}_{kind}_{index:05d}", "generator": "tennislab.motion.generator", "seed": seed, "style": style.code, "grip": grip},
+        meta={"name": f"{style.code}_{kind}_{index:05d}", "generator": "tennislab.motion.generator", "seed": seed, "style": style.code, "grip": grip,
+              **({} if swings == "keyed" else {"swings": swings})},
     )
 
 
@@ -183,8 +195,11 @@ def run(args: GenerateArgs) -> None:
     began, cpu_began = time.perf_counter(), time.process_time()
     # The solver's tensors are small: one thread wastes less on a shared CPU than several.
     torch.set_num_threads(1)
-    clips = generate_clips(args.style, args.minutes, args.seed)
-    dataset = write_dataset(out, clips, info={"generator": "tennislab.motion.generator", "style": args.style, "seed": args.seed, "minutes": args.minutes})
+    clips = generate_clips(args.style, args.minutes, args.seed, args.swings)
+    info = {"generator": "tennislab.motion.generator", "style": args.style, "seed": args.seed, "minutes": args.minutes}
+    if args.swings != "keyed":
+        info["swings"] = args.swings
+    dataset = write_dataset(out, clips, info=info)
     write_resolved_config(args, out)
     print(f"wrote {len(dataset)} clips, {dataset.duration_s / 60:.1f} min of {args.style} to {out} "
           f"({sum(dataset.shots().values())} shots: {dataset.shots()}) in {time.perf_counter() - began:.0f} s "

@@ -159,6 +159,8 @@ class RacketPoints:
     """where the free hand rests in the ready stance"""
     upper_grip: np.ndarray
     """where the free hand holds a two-handed backhand, just above the dominant hand"""
+    head_rotation: np.ndarray
+    """(3, 3) the racket's frame (x the shaft, z the face normal) in the wrist's"""
 
 
 @dataclasses.dataclass
@@ -196,7 +198,8 @@ def racket_points(grip: str, shape: BodyShape, racket: RacketConfig = RacketConf
     """The racket's points in a right wrist's frame for this grip and body (see humanoid.racket)."""
     frame = racket_frame_in_wrist(racket, "right", grip, shape)
     throat = frame.grip + frame.shaft * (racket.handle_length_m - racket.grip_from_butt_m - 0.03)
-    return RacketPoints(head_centre=frame.head_centre, head_normal=frame.normal, throat=throat, upper_grip=frame.second_grip)
+    return RacketPoints(head_centre=frame.head_centre, head_normal=frame.normal, throat=throat, upper_grip=frame.second_grip,
+                        head_rotation=frame.rotation)
 
 
 def racket_world(positions: torch.Tensor, world_rot: torch.Tensor, point: torch.Tensor) -> torch.Tensor:
