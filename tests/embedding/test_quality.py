@@ -21,13 +21,15 @@ STYLES = ("rh1", "rh2", "lh2")
 def test_shipped_checkpoint_rolls_out_30_seconds_upright_and_smooth(style):
     embedding = MotionEmbedding.load(MODELS / style / "mvae.pt")
     assert embedding.style == style
-    q = rollout_quality(embedding, seconds=30.0, rollouts=4, seed=11)
+    q = rollout_quality(embedding, seconds=30.0, rollouts=8, seed=11)
     assert q.finite
     assert q.upright_fraction >= 0.93
     # A plane-invariant MVAE takes any latent sequence a controller picks from anywhere, and its
     # motion is smoother than the data. Without a court cue nothing ties it to where the data
     # stood and random latents wander off the court (see the manifests); with the blurred cue
-    # they stay on it (measured 0.95-0.99 for 4 rollouts, 0.56 without the cue).
+    # they stay on it (lh2 at court_cue_gain 2, 8 rollouts, seeds 11-14: on court 0.95-0.99).
+    # Four rollouts are too few for the jitter: lh2 at seed 11 gave 0.788 against its data's
+    # 0.782 (0.68-0.77 at seeds 12-14); eight gave 0.67-0.74 at seeds 11-14.
     assert embedding.model.config.plane_invariant
     if embedding.model.config.court_cue_noise is not None:
         assert q.on_court_fraction >= 0.9

@@ -164,6 +164,19 @@ def steer_tangents(tangent: np.ndarray, jac_normal: np.ndarray, goals: list[tupl
     return out
 
 
+def _step_ends(picks: list) -> tuple[np.ndarray, np.ndarray]:
+    """Roots (2N, 3) and (pelvis, hinge angles) values (2N, 75) of the poses that start and end
+    the control step about each (builder, key index): the key's root, the swing's interpolation."""
+    from tennislab.motion.generator.plan import FPS
+
+    roots, values = [], []
+    for b, i in picks:
+        pelvis, angles = b.upper_body(b.keys[i].time + np.array([-0.5, 0.5]) / FPS)
+        roots.append(np.repeat(b.keys[i].root[None], 2, 0))
+        values.append(np.concatenate([pelvis, angles.reshape(2, -1)], 1))
+    return np.concatenate(roots), np.concatenate(values)
+
+
 def contact_chords(picks: list, offsets: np.ndarray, racket: RacketPoints, touch: np.ndarray) -> tuple[np.ndarray, ...]:
     """For each (builder, key index), over the control step about the key as the environment sweeps
     it: the head's chord velocity (N, 3) and the face normal at fraction `touch` (N,) of the step
@@ -171,17 +184,14 @@ def contact_chords(picks: list, offsets: np.ndarray, racket: RacketPoints, touch
     key's tangent (which moves the step's two end poses by the cubic's Hermite weights)."""
     from tennislab.motion.generator.plan import FPS
 
-    roots, values, weights = [], [], []
+    roots, values = _step_ends(picks)
+    weights = []
     for b, i in picks:
-        t = b.keys[i].time + np.array([-0.5, 0.5]) / FPS
-        pelvis, angles = b.upper_body(t)
-        roots.append(np.repeat(b.keys[i].root[None], 2, 0))
-        values.append(np.concatenate([pelvis, angles.reshape(2, -1)], 1))
-        w = b.swing_time(t)
+        w = b.swing_time(b.keys[i].time + np.array([-0.5, 0.5]) / FPS)
         before, after = b.keys[i].time - b.keys[i - 1].time, b.keys[i + 1].time - b.keys[i].time
         s_in, s_out = (w[0] - b.keys[i - 1].time) / before, (w[1] - b.keys[i].time) / after
         weights.append([(s_in**3 - s_in**2) * before, (s_out**3 - 2 * s_out**2 + s_out) * after])
-    centre, normal, jac_c, jac_n = head_jacobians(np.concatenate(roots), np.concatenate(values), offsets, racket)
+    centre, normal, jac_c, jac_n = head_jacobians(roots, values, offsets, racket)
     weights = np.array(weights)[:, :, None, None]
     centre, normal = centre.reshape(-1, 2, 3), normal.reshape(-1, 2, 3)
     jac_c, jac_n = (j.reshape(-1, 2, 3, j.shape[-1]) * weights for j in (jac_c, jac_n))
@@ -273,15 +283,11 @@ def swept_returns(picks: list, offsets: np.ndarray, racket: RacketPoints) -> np.
     the swept test finds no touch)."""
     from tennislab.motion.generator.plan import FPS
 
-    roots, values = [], []
-    for b, i in picks:
-        pelvis, angles = b.upper_body(b.keys[i].time + np.array([-0.5, 0.5]) / FPS)
-        roots.append(np.repeat(b.keys[i].root[None], 2, 0))
-        values.append(np.concatenate([pelvis, angles.reshape(2, -1)], 1))
+    roots, values = _step_ends(picks)
     dt64 = torch.float64
     with torch.no_grad():
-        values_t = torch.as_tensor(np.concatenate(values), dtype=dt64)
-        pos, rot = forward_kinematics(torch.as_tensor(np.concatenate(roots), dtype=dt64),
+        values_t = torch.as_tensor(values, dtype=dt64)
+        pos, rot = forward_kinematics(torch.as_tensor(roots, dtype=dt64),
                                       local_rotations(values_t[:, :3], values_t[:, 3:].reshape(-1, NUM_JOINTS, 3)),
                                       torch.as_tensor(offsets, dtype=dt64))
         centre = racket_world(pos, rot, torch.as_tensor(racket.head_centre, dtype=dt64)).numpy().reshape(-1, 2, 3)
