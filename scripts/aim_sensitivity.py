@@ -6,8 +6,8 @@ Replays a few minutes of generated rallies through a style's MVAE, aims every co
 - the in-rate when every contact is met a frame early or late;
 - how fast the racket head moves and how far its face turns over the contact step.
 
-Usage: .venv/bin/python scripts/aim_sensitivity.py [--style rh1] [--embedding MVAE] [--minutes 4] [--seed 0]
-(--embedding: default, the style's shipped MVAE)
+Usage: .venv/bin/python scripts/aim_sensitivity.py [--style rh1] [--embedding MVAE] [--minutes 4] [--seed 0] [--swings keyed]
+(--embedding: default, the style's shipped MVAE; --swings: the generator's swings it was trained on)
 Prints one JSON object. About 2 minutes on one core for 4 minutes of rallies.
 """
 
@@ -34,10 +34,11 @@ def main() -> None:
     parser.add_argument("--embedding", type=Path, default=None)
     parser.add_argument("--minutes", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--swings", default="keyed", choices=("keyed", "aimed"), help="the generator's swings the MVAE was trained on")
     opts = parser.parse_args()
     torch.set_num_threads(1)
     embedding = MotionEmbedding.load(opts.embedding or embedding_path(opts.style))
-    args = PretrainArgs(out=Path("unused"), style=opts.style, minutes=opts.minutes, seed=opts.seed, progress_bar=False)
+    args = PretrainArgs(out=Path("unused"), style=opts.style, minutes=opts.minutes, seed=opts.seed, swings=opts.swings, progress_bar=False)
     demos = demonstrations(embedding, args)
     clips, task, expert, balls = demos.clips, demos.task, demos.expert, demos.balls
     rules = AimRules()
@@ -69,7 +70,8 @@ def main() -> None:
     angle = torch.rad2deg(torch.arccos((turn[0] * turn[1]).sum(-1).clamp(-1, 1))).numpy()
     head_speed = ((speed[1] - speed[0]).norm(dim=-1) * embedding.fps).numpy()
     print(json.dumps({
-        "style": opts.style, "embedding": str(opts.embedding or embedding_path(opts.style)), "minutes": opts.minutes, "seed": opts.seed, "contacts": len(pairs), "aim": choice.stats(),
+        "style": opts.style, "embedding": str(opts.embedding or embedding_path(opts.style)), "swings": opts.swings, "minutes": opts.minutes,
+        "seed": opts.seed, "contacts": len(pairs), "aim": choice.stats(),
         "in_rate_with_offset_noise_rad": noise, "in_rate_with_timing_error_frames": timing,
         "face_turn_deg_per_frame": {"p10": float(np.percentile(angle, 10)), "median": float(np.median(angle)), "p90": float(np.percentile(angle, 90))},
         "head_speed_m_s": {"p10": float(np.percentile(head_speed, 10)), "median": float(np.median(head_speed)), "p90": float(np.percentile(head_speed, 90))},
