@@ -80,7 +80,8 @@ def main() -> None:
         return hit, forecast_shot(hit.pos, hit.vel, hit.spin, flight, target_side=1)
 
     hit, shot = play(np.tile(NOMINAL_INCOMING, (n, 1)))
-    varied_hit, varied = play(launcher_velocities(n, flight, np.random.default_rng(opts.seed)))
+    launcher = launcher_velocities(n, flight, np.random.default_rng(opts.seed))
+    varied_hit, varied = play(launcher)
     normal = lambda q: quat_apply(torch.as_tensor(q), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(len(q), 3)).numpy()  # noqa: E731
     n0, n1 = normal(q0), normal(q1)
     path = (c1 - c0) / np.linalg.norm(c1 - c0, axis=1, keepdims=True)
@@ -93,6 +94,7 @@ def main() -> None:
         "style": opts.style, "minutes": opts.minutes, "seed": opts.seed, "swings": opts.swings, "contacts": n,
         "strokes": {s: strokes.count(s) for s in sorted(set(strokes))},
         "incoming_m_s": NOMINAL_INCOMING.tolist(),
+        "launcher_incoming_m_s": {axis: _quantiles(launcher[:, k]) for k, axis in enumerate("xyz")},
         "met": float(hit.hit.mean()),
         "in": float((hit.hit & shot.lands_in).mean()),
         "in_by_stroke": {s: float((hit.hit & shot.lands_in)[np.array(strokes) == s].mean()) for s in sorted(set(strokes))},

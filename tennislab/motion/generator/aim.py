@@ -24,14 +24,17 @@ be there too.
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import torch
 
-from tennislab.humanoid.racket import RacketConfig
-from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS
+from tennislab.humanoid.racket import RacketConfig, dominant_wrist, racket_frame_in_wrist
+from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics
 from tennislab.kinematics.rotations import matrix_to_quat, quat_apply, quat_multiply
-from tennislab.motion.generator.poses import RacketPoints, local_rotations, racket_world
+from tennislab.motion.generator.plan import FPS
+from tennislab.motion.generator.poses import KeyBatch, RacketPoints, local_rotations, racket_world, solve_key_poses
 from tennislab.physics.ball import BallParams
 from tennislab.physics.forecast import forecast_shot
 from tennislab.physics.racket import swept_racket_hit
@@ -39,8 +42,9 @@ from tennislab.physics.surface import sphere_impact
 from tennislab.sim.world import ball_flight
 
 NOMINAL_INCOMING = np.array([0.0, -13.0, 2.5])
-"""m/s: the launcher's median ball as it rises from its bounce through hitting height (0.7-1.1 m),
-measured over 512 launches of physics.launcher.LaunchConfig() (p10-p90: y -14.8 to -10.9, z 1.4 to 3.8)"""
+"""m/s: the launcher's typical ball as it rises from its bounce through hitting height (0.7-1.1 m).
+`scripts/swing_returns.py` reports the launcher's own (2026-12-18, 2-core CPU sandbox): median
+(-0.4, -12.6, 2.6), p10-p90 y -14.6 to -10.9, z 1.6 to 3.7"""
 PATH_ANGLE_DEG = {"forehand": 25.0, "backhand": 25.0, "slice": -15.0}
 """the head's path above (+) or below the face normal at contact: low to high for topspin, high to
 low for the slice (coaching figures: a 20-30 degree rising path for topspin drives)"""
@@ -167,8 +171,6 @@ def steer_tangents(tangent: np.ndarray, jac_normal: np.ndarray, goals: list[tupl
 def _step_ends(picks: list) -> tuple[np.ndarray, np.ndarray]:
     """Roots (2N, 3) and (pelvis, hinge angles) values (2N, 75) of the poses that start and end
     the control step about each (builder, key index): the key's root, the swing's interpolation."""
-    from tennislab.motion.generator.plan import FPS
-
     roots, values = [], []
     for b, i in picks:
         pelvis, angles = b.upper_body(b.keys[i].time + np.array([-0.5, 0.5]) / FPS)
@@ -182,8 +184,6 @@ def contact_chords(picks: list, offsets: np.ndarray, racket: RacketPoints, touch
     it: the head's chord velocity (N, 3) and the face normal at fraction `touch` (N,) of the step
     (N, 3, the two end poses' normals blended), and their Jacobians (N, 3, 75) with respect to the
     key's tangent (which moves the step's two end poses by the cubic's Hermite weights)."""
-    from tennislab.motion.generator.plan import FPS
-
     roots, values = _step_ends(picks)
     weights = []
     for b, i in picks:
@@ -202,20 +202,17 @@ def contact_chords(picks: list, offsets: np.ndarray, racket: RacketPoints, touch
     return chord, (jac_c[:, 1] - jac_c[:, 0]) * FPS, face / size, (jac_n * blend[..., None]).sum(1) / size[..., None]
 
 
-def aim_swings(builders: list, offsets: np.ndarray, racket: RacketPoints, rng: np.random.Generator) -> dict[str, np.ndarray]:
-    """Aim every groundstroke contact of solved PointBuilders in place (steps 1-3 above); returns
-    per aimed contact its drawn target and the landing its chosen face forecasts (N, 2)."""
-    from tennislab.motion.generator.plan import FPS
-    from tennislab.motion.generator.poses import KeyBatch, solve_key_poses
-
+def aim_swings(builders: list, offsets: np.ndarray, racket: RacketPoints, rng: np.random.Generator) -> None:
+    """Aim every groundstroke contact of solved PointBuilders in place (steps 1-3 above)."""
     picks = [(b, i) for b in builders for i, k in enumerate(b.keys) if k.shot is not None and b.plan.shots[k.shot].stroke != "serve"]
     if not picks:
-        return {"target": np.zeros((0, 2)), "landing": np.zeros((0, 2))}
+        return
 
     def state() -> tuple[np.ndarray, ...]:
+        per_builder = {id(b): (b.key_values(), b.key_tangents()) for b, _ in picks}
         root = np.stack([b.keys[i].root for b, i in picks])
-        values = np.stack([b.key_values()[i] for b, i in picks])
-        tangents = np.stack([b.key_tangents()[i] for b, i in picks])
+        values = np.stack([per_builder[id(b)][0][i] for b, i in picks])
+        tangents = np.stack([per_builder[id(b)][1][i] for b, i in picks])
         centre, _, jac_c, jac_n = head_jacobians(root, values, offsets, racket)
         return centre, tangents, jac_c, jac_n
 
@@ -228,7 +225,7 @@ def aim_swings(builders: list, offsets: np.ndarray, racket: RacketPoints, rng: n
     speed = np.minimum(key_speed * pace, [HEAD_SPEED_MAX[stroke] for stroke in strokes])
     path_deg = np.array([PATH_ANGLE_DEG[stroke] for stroke in strokes])
     target = np.stack([rng.uniform(*TARGET_X, len(picks)), rng.uniform(*TARGET_Y, len(picks))], 1)
-    normal, path, landing = choose_faces(centre, speed, path_deg, target)
+    normal, path, _ = choose_faces(centre, speed, path_deg, target)
     for (b, i), n in zip(picks, normal):
         b.keys[i].normal = n
     rows = [b.contact_request(b.keys[i], racket, FACE_WEIGHT) for b, i in picks]
@@ -274,15 +271,12 @@ def aim_swings(builders: list, offsets: np.ndarray, racket: RacketPoints, rng: n
         elevation = np.arcsin(np.clip(normal[:, 2], -1, 1)) - np.where(ok, elev_err, 0.0)
         normal = face_and_path(yaw, elevation, np.zeros(len(picks)))[0]
         steered = steer_to(normal, steered)
-    return {"target": target, "landing": landing}
 
 
 def swept_returns(picks: list, offsets: np.ndarray, racket: RacketPoints) -> np.ndarray:
     """(N, 3) the velocity NOMINAL_INCOMING leaves each aimed contact with, met at the midpoint of
     the head's chord over the control step about the key, as the environment plays it (NaN where
     the swept test finds no touch)."""
-    from tennislab.motion.generator.plan import FPS
-
     roots, values = _step_ends(picks)
     dt64 = torch.float64
     with torch.no_grad():
@@ -290,10 +284,8 @@ def swept_returns(picks: list, offsets: np.ndarray, racket: RacketPoints) -> np.
         pos, rot = forward_kinematics(torch.as_tensor(roots, dtype=dt64),
                                       local_rotations(values_t[:, :3], values_t[:, 3:].reshape(-1, NUM_JOINTS, 3)),
                                       torch.as_tensor(offsets, dtype=dt64))
-        centre = racket_world(pos, rot, torch.as_tensor(racket.head_centre, dtype=dt64)).numpy().reshape(-1, 2, 3)
-        in_wrist = matrix_to_quat(torch.as_tensor(racket.head_rotation, dtype=dt64))
-        wrist = rot[:, JOINT_INDEX["R_Wrist"]]
-        quat = quat_multiply(wrist, in_wrist.expand_as(wrist)).numpy().reshape(-1, 2, 4)
+        centre, quat = _racket_pose(pos, rot, JOINT_INDEX["R_Wrist"], racket.head_centre, racket.head_rotation)
+    centre, quat = centre.reshape(-1, 2, 3), quat.reshape(-1, 2, 4)
     hit = meet_midstep(centre[:, 0], quat[:, 0], centre[:, 1], quat[:, 1], np.tile(NOMINAL_INCOMING, (len(picks), 1)), 1.0 / FPS)
     return np.where(hit.hit[:, None], hit.vel, np.nan)
 
@@ -310,16 +302,17 @@ def meet_midstep(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray,
 
 def racket_track(clip, grip: str, racket: RacketConfig = RacketConfig()) -> tuple[np.ndarray, np.ndarray]:
     """(T, 3) head centres and (T, 4) racket frames (wxyz; z the face normal) of a MotionClip."""
-    from tennislab.humanoid.racket import dominant_wrist, racket_frame_in_wrist
-    from tennislab.humanoid.skeleton import joint_offsets
-
     frame = racket_frame_in_wrist(racket, clip.handedness, grip, clip.shape)
-    wrist = dominant_wrist(clip.handedness)
     with torch.no_grad():
         pos, rot = forward_kinematics(torch.as_tensor(clip.root_pos), torch.as_tensor(clip.rotations), joint_offsets(clip.shape))
-        w = rot[:, wrist]
-        centre = pos[:, wrist] + quat_apply(w, torch.as_tensor(frame.head_centre, dtype=w.dtype).expand(len(w), 3))
-        quat = quat_multiply(w, matrix_to_quat(torch.as_tensor(frame.rotation, dtype=w.dtype)).expand(len(w), 4))
+        return _racket_pose(pos, rot, dominant_wrist(clip.handedness), frame.head_centre, frame.rotation)
+
+
+def _racket_pose(pos: torch.Tensor, rot: torch.Tensor, wrist: int, centre_in_wrist: np.ndarray, rotation_in_wrist: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Head centres (N, 3) and racket frames (N, 4, wxyz) from forward kinematics (N, 24, 3/4)."""
+    w = rot[:, wrist]
+    centre = pos[:, wrist] + quat_apply(w, torch.as_tensor(centre_in_wrist, dtype=w.dtype).expand(len(w), 3))
+    quat = quat_multiply(w, matrix_to_quat(torch.as_tensor(rotation_in_wrist, dtype=w.dtype)).expand(len(w), 4))
     return centre.numpy(), quat.numpy()
 
 
@@ -327,8 +320,6 @@ def with_met_contacts(clip, grip: str):
     """The clip with each aimed contact's position where the environment meets the ball: the
     midpoint of the head's chord over the step that ends on the contact frame (the key pose put
     the head on the planned point halfway through that step, but the swing bends about it)."""
-    import dataclasses
-
     centre, _ = racket_track(clip, grip)
     contacts = [
         dataclasses.replace(c, position=tuple(float(v) for v in 0.5 * (centre[c.frame - 1] + centre[c.frame])))
