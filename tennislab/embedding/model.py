@@ -58,9 +58,11 @@ class ModelConfig:
     networks are told the player stands further from the middle of the data than it does, so they
     lean back toward it harder. Training never sees it, so it may be changed on a trained model
     (`tennislab embed train ... --resume --model.court-cue-gain G` re-measures at the same step).
-    Measured on rh1's cue MVAE (16 random-latent 30 s rollouts, seeds 2 and 3): on court 0.92 at
-    gain 1, 0.98 at 2, 3 and 4; jitter 0.67, 0.68, 0.72, 0.73 (data 0.74); latent reach 2.9 cm
-    at 1, 2 and 3. The shipped MVAEs use 2."""
+    Measured on 2026-12-18 on rh1's keyed-swing cue MVAE (16 random-latent 30 s rollouts, seeds 2
+    and 3, with a throwaway script that is not kept): on court 0.92 at gain 1, 0.98 at 2, 3 and 4;
+    jitter 0.67, 0.68, 0.72, 0.73 (data 0.74); latent reach 2.9 cm at 1, 2 and 3. What the
+    resume command above re-measures (seed 0) is in models/embedding/rh1/manifest.json. The
+    shipped MVAEs use 2."""
 
     def validate(self) -> None:
         for name in ("latent_dim", "encoder_hidden", "num_experts", "expert_hidden", "gate_hidden"):
