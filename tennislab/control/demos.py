@@ -69,6 +69,20 @@ class MeetingRules:
     """a ball is launched at least this many frames after the player's previous contact"""
 
 
+@dataclasses.dataclass(frozen=True)
+class RestoreRules:
+    """The per-contact solve of `restore_contact_aim`."""
+
+    iterations: int = 150
+    lr: float = 0.02
+    chord_weight: float = 1.0
+    """weight of the head's chord through the contact step, relative to its length"""
+    face_weight: float = 1.0
+    """weight of the racket's orientation at both ends of the step (1 - cos^2 of half the angle)"""
+    stay_weight: float = 0.01
+    """pull toward the clip's own corrections (action units), so an unconstrained direction stays put"""
+
+
 @dataclasses.dataclass
 class PretrainArgs:
     out: Path
@@ -107,6 +121,10 @@ class PretrainArgs:
     frame of timing error leaves none (scripts/aim_sensitivity.py), far finer than cloning
     reproduces. Hence off by default."""
     aim_rules: AimRules = dataclasses.field(default_factory=AimRules)
+    restore_aim: bool = False
+    """solve the corrections of every contact step so the replayed racket's chord and orientation
+    are the clip's (restore_contact_aim) instead of copying the clip's wrist and elbow angles"""
+    restore_rules: RestoreRules = dataclasses.field(default_factory=RestoreRules)
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
     """the network of the PPO stages that fine-tune the result"""
@@ -178,6 +196,60 @@ def expert_actions(embedding: MotionEmbedding, task: TaskConfig, clips: list[Mot
                 for clip in clips]
     return Expert(start=feats[:, 0], target=feats, actions=actions, valid=valid, racket=racket, contacts=contacts,
                   root_error_m=float(torch.cat(root_err).mean()), root=root, rotations=rotations)
+
+
+def restore_contact_aim(embedding: MotionEmbedding, task: TaskConfig, expert: Expert, clips: list[MotionClip],
+                        rules: RestoreRules = RestoreRules()) -> tuple[Expert, dict]:
+    """The demonstrations with the three corrections of both frames of every contact step solved
+    so the replayed racket's chord through the step and its orientation at both ends are the
+    clip's. Why: the replay's arm is the MVAE's, not the clip's, so copying the clip's wrist and
+    elbow angles leaves the face and path off by a median 6 and 10 degrees (rh1), enough that
+    only 3-10 % of the aimed returns still land in. The corrections do not feed back into the
+    MVAE, so each contact step is solved alone (batched Adam on the exact forward kinematics)."""
+    latent = embedding.latent_dim
+    entries = [(b, k) for b, ks in enumerate(expert.contacts) for k in ks if 2 <= k <= expert.actions.shape[1]]
+    if not entries:
+        return expert, {"contacts": 0}
+    e = torch.as_tensor(entries)
+    rows, ends = e[:, 0].repeat_interleave(2), torch.stack([e[:, 1] - 1, e[:, 1]], 1).reshape(-1)
+    character = KinematicCharacter(embedding, 1, task.character)
+    # The clip's own racket at replay frame j is its frame j + 1 (the features start at frame 1).
+    clip_root = torch.stack([torch.as_tensor(clips[b].root_pos[j + 1], dtype=torch.float32) for b, j in zip(rows.tolist(), ends.tolist())])
+    clip_rot = torch.stack([torch.as_tensor(clips[b].rotations[j + 1], dtype=torch.float32) for b, j in zip(rows.tolist(), ends.tolist())])
+    want = character.body_frame(clip_root, clip_rot, torch.zeros(len(rows)), None)
+    want_chord = (want.racket_centre[1::2] - want.racket_centre[0::2])
+    chord_scale = want_chord.norm(dim=-1).clamp_min(0.05).pow(2)
+    root, rotations = expert.root[rows, ends], expert.rotations[rows, ends]
+    start = expert.actions[rows, ends - 1, latent:]
+    x = start.clone().requires_grad_(True)
+    opt = torch.optim.Adam([x], lr=rules.lr)
+
+    def losses(x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        head = character.body_frame(root, character.apply_corrections(rotations, x), torch.zeros(len(rows)), None)
+        chord = head.racket_centre[1::2] - head.racket_centre[0::2]
+        chord_err = (chord - want_chord).pow(2).sum(-1) / chord_scale
+        face_err = (1.0 - (head.racket_quat * want.racket_quat).sum(-1).pow(2)).reshape(-1, 2).sum(-1)
+        return chord_err, face_err, (x - start).pow(2).sum(-1).reshape(-1, 2).sum(-1)
+
+    with torch.enable_grad():
+        for _ in range(rules.iterations):
+            chord_err, face_err, stay = losses(x)
+            loss = rules.chord_weight * chord_err + rules.face_weight * face_err + rules.stay_weight * stay
+            opt.zero_grad()
+            loss.sum().backward()
+            opt.step()
+    with torch.no_grad():
+        before = losses(start)
+        after = losses(x)
+    actions = expert.actions.clone()
+    actions[rows, ends - 1, latent:] = character.corrections_of(character.apply_corrections(rotations, x.detach()))
+    racket, root_all, rotations_all = replay(embedding, task, expert.start, actions)
+    deg = lambda err: torch.rad2deg(2.0 * torch.asin((err / 2.0).clamp(0, 1).sqrt()))  # noqa: E731  (per end, mean of the two)
+    stats = {"contacts": len(entries),
+             "chord_relative_error": {"before": float(before[0].sqrt().median()), "after": float(after[0].sqrt().median())},
+             "face_error_deg": {"before": float(deg(before[1]).median()), "after": float(deg(after[1]).median())},
+             "mean_change": float((actions - expert.actions)[rows, ends - 1, latent:].abs().mean())}
+    return dataclasses.replace(expert, actions=actions, racket=racket, root=root_all, rotations=rotations_all), stats
 
 
 # -- balls that meet the demonstrated contacts ----------------------------------------------------
@@ -532,12 +604,15 @@ def run(args: PretrainArgs) -> dict:
     demos = demonstrations(embedding, args)
     clips, task, expert, balls = demos.clips, demos.task, demos.expert, demos.balls
     aim_stats = {}
+    if args.restore_aim:
+        expert, restored = restore_contact_aim(embedding, task, expert, clips, args.restore_rules)
+        aim_stats["restore_aim"] = restored
     if args.aim:
         window = args.aim_rules.window
         choice = search(lambda c, k, o: contact_outcomes(embedding, task, expert, c, k, o, balls, window),
                         expert.contacts, expert.actions.shape[1], task, args.aim_rules, np.random.default_rng(args.seed), args.progress_bar)
         expert = aimed(embedding, task, expert, choice, window)
-        aim_stats = {"aim": choice.stats()}
+        aim_stats["aim"] = choice.stats()
     moved, schedule, missing = meeting_balls(balls, expert.racket.numpy(), expert.contacts)
     # Pass 1: where each met ball goes; pass 2: the same play, asked for exactly that.
     first = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)

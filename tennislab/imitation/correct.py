@@ -3,7 +3,9 @@
 The policy tracks every valid run of every clip from its first frame, many clips side by side; the
 simulated poses become the output clips (source = "corrected", same frames, contacts, keypoints and
 camera). A fall (the early-termination test of training) is counted and the character is put back
-on the reference at that frame, so every output clip is complete. Per clip we record the mean
+on the reference at that frame. The fall's frame and the stumble before it (`cut_before_fall_s`)
+are marked invalid in the output, so the corrected dataset never shows the stumble or the jump
+back as motion (the motion VAE trains on valid runs only). Per clip we record the mean
 per-joint position error to the reference (MPJPE) and the falls; the dataset summary adds jitter
 and foot sliding before and after correction (the paper's Table 3 shape).
 """
@@ -49,6 +51,8 @@ class CorrectArgs:
     """None: the scale the policy was trained with"""
     fall_distance_m: Optional[float] = None
     """a fall: mean joint error above this; None: the policy's training termination distance"""
+    cut_before_fall_s: float = 0.5
+    """this much motion before each fall, and the fall's frame, is marked invalid"""
     torch_threads: int = 1
 
 
@@ -61,17 +65,21 @@ class Tracked:
     body_pos: np.ndarray  # (F, 24, 3)
     error: np.ndarray  # (F,) joint position error, m
     falls: np.ndarray  # (S,) falls per segment
+    kept: np.ndarray  # (F,) frames outside every fall's cut
 
 
-def track(env: ImitationEnv, actor: torch.nn.Module) -> Tracked:
-    """Run `actor` through every segment of env.bank, env.num_envs segments at a time."""
+def track(env: ImitationEnv, actor: torch.nn.Module, cut_frames: int = 0) -> Tracked:
+    """Run `actor` through every segment of env.bank, env.num_envs segments at a time; each fall
+    drops its frame and the `cut_frames` before it (within its segment) from `kept`."""
     bank = env.bank
     n = env.num_envs
     env.auto_reset = False
     out = Tracked(
         root_pos=bank.root_pos.numpy().copy(), local_rot=bank.local_rot.numpy().copy(),
         body_pos=bank.body_pos.numpy().copy(), error=np.zeros(bank.num_frames), falls=np.zeros(bank.num_segments, dtype=int),
+        kept=np.ones(bank.num_frames, dtype=bool),
     )
+    back = np.arange(cut_frames + 1)
     with torch.inference_mode():
         for first in range(0, bank.num_segments, n):
             segments = torch.arange(first, min(first + n, bank.num_segments))
@@ -91,6 +99,8 @@ def track(env: ImitationEnv, actor: torch.nn.Module) -> Tracked:
                 np.add.at(out.falls, batch[terminated & live].numpy(), 1)
                 live &= frames < env.segment_last
                 fell = (terminated & live).nonzero()[:, 0]
+                cut = frames[fell].numpy()[:, None] - back
+                out.kept[cut[cut >= bank.start[batch[fell]].numpy()[:, None]]] = False
                 env.reset_to(frames[fell], fell)
     return out
 
@@ -103,13 +113,19 @@ def _corrected_clip(clip: MotionClip, index: int, bank: ReferenceBank, tracked: 
         lo, count, start = bank.segment_offset[s], int(bank.length[s]), int(bank.start[s])
         root_pos[lo : lo + count] = tracked.root_pos[start : start + count]
         rotations[lo : lo + count] = tracked.local_rot[start : start + count]
-        valid[lo : lo + count] = True
+        valid[lo : lo + count] = tracked.kept[start : start + count]
         errors.append(tracked.error[start : start + count])
         falls += int(tracked.falls[s])
     mpjpe = float(np.concatenate(errors).mean()) if errors else float("nan")
     meta = {**clip.meta, "corrected_from": clip.meta.get("name"), "policy": str(policy), "tracking_mpjpe_m": mpjpe, "falls": falls}
     corrected = dataclasses.replace(clip, root_pos=root_pos, rotations=rotations, valid=valid, source="corrected", meta=meta)
     return corrected, {"name": clip.meta.get("name"), "frames": int(valid.sum()), "mpjpe_m": mpjpe, "falls": falls}
+
+
+def kept_runs(frames: np.ndarray, kept: np.ndarray) -> list[np.ndarray]:
+    """The runs of consecutive kept frames of one segment's array (first axis: frames)."""
+    edges = np.flatnonzero(np.diff(np.r_[0, kept.astype(np.int8), 0]))
+    return [frames[a:b] for a, b in zip(edges[0::2], edges[1::2])]
 
 
 def _quality(positions: list[np.ndarray], fps: float, shape: BodyShape) -> dict[str, float]:
@@ -128,6 +144,8 @@ def _quality(positions: list[np.ndarray], fps: float, shape: BodyShape) -> dict[
 def run(args: CorrectArgs) -> dict:
     if args.num_envs < 1:
         raise UserError("num_envs must be at least 1")
+    if args.cut_before_fall_s < 0:
+        raise UserError(f"--cut-before-fall-s must be zero or more, got {args.cut_before_fall_s}")
     torch.set_num_threads(args.torch_threads)
     if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
         raise UserError(f"output {args.out} exists and is not an empty folder; choose a new one")
@@ -153,15 +171,17 @@ def run(args: CorrectArgs) -> dict:
     if env.num_obs != state["num_obs"] or env.num_actions != state["num_actions"]:
         raise UserError(f"{args.policy} expects {state['num_obs']} observations / {state['num_actions']} actions, this task has {env.num_obs} / {env.num_actions}")
     try:
-        tracked = track(env, actor)
+        tracked = track(env, actor, round(args.cut_before_fall_s * bank.fps))
     finally:
         env.close()
     results = [_corrected_clip(clip, i, bank, tracked, args.policy) for i, clip in enumerate(clips)]
     write_dataset(args.out, (clip for clip, _ in results), info={"corrected_from": str(args.dataset), "policy": str(args.policy)})
     per_clip = [row for _, row in results]
     tracked_frames = np.concatenate([tracked.error[int(s) : int(s) + int(n)] for s, n in zip(bank.start, bank.length)])
-    before = [bank.body_pos[int(s) : int(s) + int(n)].numpy() for s, n in zip(bank.start, bank.length)]
-    after = [tracked.body_pos[int(s) : int(s) + int(n)] for s, n in zip(bank.start, bank.length)]
+    # Quality before and after on the same frames: the kept runs (a fall's jump back is no motion).
+    spans = [slice(int(s), int(s) + int(n)) for s, n in zip(bank.start, bank.length)]
+    before = [run for sl in spans for run in kept_runs(bank.body_pos[sl].numpy(), tracked.kept[sl])]
+    after = [run for sl in spans for run in kept_runs(tracked.body_pos[sl], tracked.kept[sl])]
     summary = {
         "dataset": str(args.dataset),
         "policy": str(args.policy),
@@ -173,6 +193,8 @@ def run(args: CorrectArgs) -> dict:
         "fall_distance_m": env_cfg.termination_distance_m,
         "fall_rate": float(np.mean([row["falls"] > 0 for row in per_clip])),
         "falls_per_minute": float(tracked.falls.sum() / (len(tracked_frames) / bank.fps / 60.0)),
+        "kept_fraction": float(np.concatenate([tracked.kept[sl] for sl in spans]).mean()),
+        "cut_before_fall_s": args.cut_before_fall_s,
         "before": _quality(before, bank.fps, trained_shape),
         "after": _quality(after, bank.fps, trained_shape),
         "per_clip": per_clip,

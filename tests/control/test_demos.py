@@ -88,3 +88,31 @@ def test_the_aim_search_plays_a_contact_exactly_as_the_environment_does():
             j = schedule.contact[b, s]
             assert landed[b][j] == played.outcome["in"][b, s]
             np.testing.assert_allclose(landing[b][j], played.outcome["landing"][b, s], atol=2e-3)
+
+
+def test_restoring_the_contact_aim_brings_the_replayed_racket_to_the_clips():
+    """The solved corrections must bring the replay's racket chord and orientation through each
+    contact step nearer the clip's, change only those steps' corrections, and be what replays."""
+    from tests.conftest import RH2_VAE
+
+    from tennislab.control.demos import RestoreRules, demonstration_task, expert_actions, replay, restore_contact_aim
+    from tennislab.embedding.rollout import MotionEmbedding
+    from tennislab.motion.generator import generate_clips
+
+    embedding = MotionEmbedding.load(RH2_VAE)
+    clips = [c for c in generate_clips("rh2", 0.6, 0) if "_return_" in c.meta["name"]][:3]
+    task = demonstration_task(PretrainArgs(out=None, style="rh2", episode_frames=150), len(clips))
+    expert = expert_actions(embedding, task, clips, 3, 8, progress=False)
+    restored, stats = restore_contact_aim(embedding, task, expert, clips, RestoreRules())
+    assert stats["contacts"] == sum(len(k) for k in expert.contacts) >= 2
+    assert stats["face_error_deg"]["after"] < stats["face_error_deg"]["before"]
+    assert stats["chord_relative_error"]["after"] < 0.5 * stats["chord_relative_error"]["before"]
+    _, faced = restore_contact_aim(embedding, task, expert, clips, RestoreRules(face_weight=10.0))
+    assert faced["face_error_deg"]["after"] < 0.6 * stats["face_error_deg"]["after"], "the weights trade face against chord"
+    latent = embedding.latent_dim
+    changed = (restored.actions != expert.actions).any(-1)
+    steps = {(b, k - d) for b, ks in enumerate(expert.contacts) for k in ks for d in (1, 2)}
+    assert {tuple(i) for i in changed.nonzero().tolist()} <= steps and changed.any()
+    assert torch.equal(restored.actions[..., :latent], expert.actions[..., :latent])
+    racket, _, _ = replay(embedding, task, expert.start, restored.actions)
+    assert torch.allclose(racket, restored.racket)

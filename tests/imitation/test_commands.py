@@ -63,7 +63,8 @@ def test_annealed_residual_scale_is_saved_and_used(sway_data, policy):
 
 def test_correct_writes_valid_corrected_clips(sway_data, policy, sway_clips):
     out = sway_data / "corrected"
-    summary = correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1))
+    summary = correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1,
+                                  fall_distance_m=10.0))  # no falls here: see the next test
     data = load_dataset(out)
     assert len(data) == 2 and all(e.source == "corrected" for e in data.entries)
     first = data.clip(0)
@@ -72,12 +73,36 @@ def test_correct_writes_valid_corrected_clips(sway_data, policy, sway_clips):
     # Frame 0 of each segment is the reference itself; later frames are simulated.
     assert np.allclose(first.root_pos[0], source.root_pos[0], atol=1e-5)
     assert not np.allclose(first.root_pos[1:20], source.root_pos[1:20])
-    assert first.meta["falls"] >= 0 and 0 <= first.meta["tracking_mpjpe_m"] < 0.5
+    assert first.meta["falls"] == 0 and 0 <= first.meta["tracking_mpjpe_m"] < 0.5
     written = json.loads((out / SUMMARY_NAME).read_text())
     assert written["clips"] == 2 and written["frames"] == 38 + 25 and len(written["per_clip"]) == 2
     assert {"jitter_1e3_m_s3", "foot_sliding_cm"} <= set(written["before"]) and summary["mpjpe_m"] == written["mpjpe_m"]
     with pytest.raises(UserError):  # never into a non-empty folder
         correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1))
+
+
+def test_falls_and_the_stumble_before_them_are_cut_from_the_corrected_clips(sway_data, policy):
+    out = sway_data / "corrected_falls"
+    # 2 mm of joint error is a fall: the tiny policy falls often, and every fall cuts 2 frames + its own.
+    summary = correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1,
+                                  fall_distance_m=0.002, cut_before_fall_s=2 / 30))
+    data = load_dataset(out)
+    assert summary["falls"] > 0
+    kept = sum(int(data.clip(i).valid.sum()) for i in range(len(data)))
+    assert kept < 38 + 25 and summary["kept_fraction"] == pytest.approx(kept / (38 + 25))
+    assert 38 + 25 - kept <= 3 * summary["falls"]  # at most the fall's frame and the 2 before it, per fall
+    first = data.clip(0)
+    assert not first.valid[20:22].any()  # the source's own gap stays a gap
+    with pytest.raises(UserError):
+        correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=sway_data / "c2", cut_before_fall_s=-1.0))
+
+
+def test_kept_runs_split_at_cut_frames():
+    from tennislab.imitation.correct import kept_runs
+
+    runs = kept_runs(np.arange(8), np.array([1, 1, 0, 1, 1, 1, 0, 0], bool))
+    assert [r.tolist() for r in runs] == [[0, 1], [3, 4, 5]]
+    assert kept_runs(np.arange(3), np.zeros(3, bool)) == []
 
 
 def test_bad_inputs_are_one_line_errors(sway_data, tmp_path, capsys):
