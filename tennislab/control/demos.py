@@ -75,8 +75,10 @@ class RestoreRules:
 
     iterations: int = 150
     lr: float = 0.02
-    chord_weight: float = 1.0
-    """weight of the head's chord through the contact step, relative to its length"""
+    chord_weight: float = 3.0
+    """weight of the head's chord through the contact step, relative to its length. Chord 3 : face 1
+    landed the most aimed returns in (rh1, 30 min, 299 contacts: 11 % against 3 % copied; 6 % at
+    1 : 1, 1 % at 1 : 3, 9 % at 10 : 1)"""
     face_weight: float = 1.0
     """weight of the racket's orientation at both ends of the step (1 - cos^2 of half the angle)"""
     stay_weight: float = 0.01

@@ -105,9 +105,9 @@ def test_restoring_the_contact_aim_brings_the_replayed_racket_to_the_clips():
     expert = expert_actions(embedding, task, clips, 3, 8, progress=False)
     restored, stats = restore_contact_aim(embedding, task, expert, clips, RestoreRules())
     assert stats["contacts"] == sum(len(k) for k in expert.contacts) >= 2
-    assert stats["face_error_deg"]["after"] < stats["face_error_deg"]["before"]
     assert stats["chord_relative_error"]["after"] < 0.5 * stats["chord_relative_error"]["before"]
     _, faced = restore_contact_aim(embedding, task, expert, clips, RestoreRules(face_weight=10.0))
+    assert faced["face_error_deg"]["after"] < faced["face_error_deg"]["before"]
     assert faced["face_error_deg"]["after"] < 0.6 * stats["face_error_deg"]["after"], "the weights trade face against chord"
     latent = embedding.latent_dim
     changed = (restored.actions != expert.actions).any(-1)
