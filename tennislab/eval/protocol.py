@@ -13,7 +13,7 @@ import dataclasses
 import json
 import math
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -26,6 +26,7 @@ from tennislab.control.policy import Controller
 from tennislab.errors import UserError
 from tennislab.eval.record import SHOT_COLUMNS, MatchRecord, ShotTable
 from tennislab.io import write_json, write_npz
+from tennislab.motion.dataset import write_dataset
 
 
 @dataclasses.dataclass
@@ -50,11 +51,19 @@ class EvalArgs:
     """also render the kept sessions to MP4 (broadcast camera)"""
     analyses: bool = True
     """the paper 9.5 plots (worth it from a few thousand shots)"""
+    motion_out: Optional[Path] = None
+    """also write the player's motion in the kept sessions (--records of them) as a motion dataset:
+    what this controller asks a low-level tracker to follow (`tennislab imitate train` / `correct` it)"""
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
         if self.sessions < 1 or self.balls < 1 or self.batch < 1 or self.records < 0:
             raise UserError("sessions, balls and batch must be positive and records >= 0")
+        if self.motion_out is not None:
+            if self.records < 1:
+                raise UserError("--motion-out writes the kept sessions: give --records 1 or more")
+            if self.motion_out.exists() and (not self.motion_out.is_dir() or any(self.motion_out.iterdir())):
+                raise UserError(f"--motion-out {self.motion_out} exists and is not an empty folder; choose a new one")
 
 
 def session_frames(controller: Controller, balls: int) -> int:
@@ -137,6 +146,11 @@ def run(args: EvalArgs) -> dict:
             from tennislab.eval.render import render_record
 
             render_record(record, args.out / f"session_{i:03d}.mp4")
+    if args.motion_out is not None:
+        clips = (dataclasses.replace(clip, meta={**clip.meta, "name": f"session_{i:03d}"})
+                 for i, clip in enumerate(r.player_clip(0) for r in records))
+        write_dataset(args.motion_out, clips, info={"controller": str(args.checkpoint), "world": args.world, "seed": args.seed,
+                                                    "sessions": len(records), "balls": args.balls})
     if args.analyses:
         write_analyses(shots, args.out / "analysis")
     write_json(args.out / "metrics.json", metrics)

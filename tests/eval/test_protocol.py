@@ -40,3 +40,22 @@ def test_eval_refuses_what_is_not_a_controller(tmp_path, capsys):
     assert main(["eval", str(bad), "--out", str(tmp_path / "o")]) == 2
     assert "checkpoint" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_eval_writes_the_kept_sessions_as_a_motion_dataset(tiny_checkpoint, tmp_path):
+    from tennislab.motion.dataset import load_dataset
+
+    out, motion = tmp_path / "eval", tmp_path / "motion"
+    assert main(["eval", str(tiny_checkpoint), "--sessions", "3", "--balls", "1", "--batch", "3", "--records", "2", "--out", str(out),
+                 "--no-analyses", "--motion-out", str(motion)]) == 0
+    data = load_dataset(motion)
+    assert len(data) == 2
+    record = MatchRecord.load(out / "session_001.npz")
+    clip = data.clip(1)
+    np.testing.assert_allclose(clip.root_pos, record.root_pos[0], atol=1e-6)
+    assert clip.meta["name"] == "session_001" and clip.handedness == record.players[0].handedness
+    # Never into a used folder, and only with sessions to write; refused before anything runs.
+    assert main(["eval", str(tiny_checkpoint), "--sessions", "1", "--out", str(tmp_path / "e2"), "--motion-out", str(motion)]) == 2
+    assert main(["eval", str(tiny_checkpoint), "--sessions", "1", "--records", "0", "--out", str(tmp_path / "e3"),
+                 "--motion-out", str(tmp_path / "m3")]) == 2
+    assert not (tmp_path / "e2").exists() and not (tmp_path / "e3").exists()
