@@ -125,7 +125,9 @@ class PretrainArgs:
     aim_rules: AimRules = dataclasses.field(default_factory=AimRules)
     restore_aim: bool = False
     """solve the corrections of every contact step so the replayed racket's chord and orientation
-    are the clip's (restore_contact_aim) instead of copying the clip's wrist and elbow angles"""
+    are the clip's (restore_contact_aim) instead of copying the clip's wrist and elbow angles.
+    Measured on rh1 (30 min): the demonstrations land 11 % in instead of 3 %, but the clone hits
+    0.28 of the protocol's balls and lands 0.008 in, against 0.34 and 0.007 without: off by default"""
     restore_rules: RestoreRules = dataclasses.field(default_factory=RestoreRules)
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
@@ -205,9 +207,10 @@ def restore_contact_aim(embedding: MotionEmbedding, task: TaskConfig, expert: Ex
     """The demonstrations with the three corrections of both frames of every contact step solved
     so the replayed racket's chord through the step and its orientation at both ends are the
     clip's. Why: the replay's arm is the MVAE's, not the clip's, so copying the clip's wrist and
-    elbow angles leaves the face and path off by a median 6 and 10 degrees (rh1), enough that
-    only 3-10 % of the aimed returns still land in. The corrections do not feed back into the
-    MVAE, so each contact step is solved alone (batched Adam on the exact forward kinematics)."""
+    elbow angles leaves the racket's orientation off by a median 14 degrees and its chord by 24 %
+    (rh1, 30 min, 299 contacts), and only 3 % of the aimed returns still land in; restored, 11 %
+    do (chord 4 %, orientation 8 degrees). The corrections do not feed back into the MVAE, so
+    each contact step is solved alone (batched Adam on the exact forward kinematics)."""
     latent = embedding.latent_dim
     entries = [(b, k) for b, ks in enumerate(expert.contacts) for k in ks if 2 <= k <= expert.actions.shape[1]]
     if not entries:
@@ -246,10 +249,14 @@ def restore_contact_aim(embedding: MotionEmbedding, task: TaskConfig, expert: Ex
     actions = expert.actions.clone()
     actions[rows, ends - 1, latent:] = character.corrections_of(character.apply_corrections(rotations, x.detach()))
     racket, root_all, rotations_all = replay(embedding, task, expert.start, actions)
-    deg = lambda err: torch.rad2deg(2.0 * torch.asin((err / 2.0).clamp(0, 1).sqrt()))  # noqa: E731  (per end, mean of the two)
+
+    def degrees(face_err: torch.Tensor) -> torch.Tensor:
+        """The rotation angle at one end, from the sum of both ends' 1 - cos^2(angle / 2)."""
+        return torch.rad2deg(2.0 * torch.asin((face_err / 2.0).clamp(0, 1).sqrt()))
+
     stats = {"contacts": len(entries),
              "chord_relative_error": {"before": float(before[0].sqrt().median()), "after": float(after[0].sqrt().median())},
-             "face_error_deg": {"before": float(deg(before[1]).median()), "after": float(deg(after[1]).median())},
+             "face_error_deg": {"before": float(degrees(before[1]).median()), "after": float(degrees(after[1]).median())},
              "mean_change": float((actions - expert.actions)[rows, ends - 1, latent:].abs().mean())}
     return dataclasses.replace(expert, actions=actions, racket=racket, root=root_all, rotations=rotations_all), stats
 
