@@ -219,8 +219,9 @@ def restore_contact_aim(embedding: MotionEmbedding, task: TaskConfig, expert: Ex
     rows, ends = e[:, 0].repeat_interleave(2), torch.stack([e[:, 1] - 1, e[:, 1]], 1).reshape(-1)
     character = KinematicCharacter(embedding, 1, task.character)
     # The clip's own racket at replay frame j is its frame j + 1 (the features start at frame 1).
-    clip_root = torch.stack([torch.as_tensor(clips[b].root_pos[j + 1], dtype=torch.float32) for b, j in zip(rows.tolist(), ends.tolist())])
-    clip_rot = torch.stack([torch.as_tensor(clips[b].rotations[j + 1], dtype=torch.float32) for b, j in zip(rows.tolist(), ends.tolist())])
+    pairs = list(zip(rows.tolist(), ends.tolist()))
+    clip_root = torch.as_tensor(np.stack([clips[b].root_pos[j + 1] for b, j in pairs]), dtype=torch.float32)
+    clip_rot = torch.as_tensor(np.stack([clips[b].rotations[j + 1] for b, j in pairs]), dtype=torch.float32)
     want = character.body_frame(clip_root, clip_rot, torch.zeros(len(rows)), None)
     want_chord = (want.racket_centre[1::2] - want.racket_centre[0::2])
     chord_scale = want_chord.norm(dim=-1).clamp_min(0.05).pow(2)

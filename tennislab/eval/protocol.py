@@ -26,7 +26,7 @@ from tennislab.control.policy import Controller
 from tennislab.errors import UserError
 from tennislab.eval.record import SHOT_COLUMNS, MatchRecord, ShotTable
 from tennislab.io import write_json, write_npz
-from tennislab.motion.dataset import write_dataset
+from tennislab.motion.dataset import check_dataset_output, write_dataset
 
 
 @dataclasses.dataclass
@@ -62,8 +62,7 @@ class EvalArgs:
         if self.motion_out is not None:
             if self.records < 1:
                 raise UserError("--motion-out writes the kept sessions: give --records 1 or more")
-            if self.motion_out.exists() and (not self.motion_out.is_dir() or any(self.motion_out.iterdir())):
-                raise UserError(f"--motion-out {self.motion_out} exists and is not an empty folder; choose a new one")
+            check_dataset_output(self.motion_out)
 
 
 def session_frames(controller: Controller, balls: int) -> int:

@@ -28,7 +28,7 @@ from tennislab.imitation.env import ImitationEnv, RewardConfig, trained_env_conf
 from tennislab.imitation.reference import ReferenceBank, build_bank
 from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
-from tennislab.motion.dataset import load_dataset, write_dataset
+from tennislab.motion.dataset import check_dataset_output, load_dataset, write_dataset
 from tennislab.motion.metrics import foot_sliding, jitter
 from tennislab.rl.ppo import load_actor
 from tennislab.rl.vecenv import policy_observation
@@ -147,8 +147,7 @@ def run(args: CorrectArgs) -> dict:
     if args.cut_before_fall_s < 0:
         raise UserError(f"--cut-before-fall-s must be zero or more, got {args.cut_before_fall_s}")
     torch.set_num_threads(args.torch_threads)
-    if args.out.exists() and (not args.out.is_dir() or any(args.out.iterdir())):
-        raise UserError(f"output {args.out} exists and is not an empty folder; choose a new one")
+    check_dataset_output(args.out)
     dataset = load_dataset(args.dataset)
     clips = list(dataset.clips())
     if not clips:
@@ -177,9 +176,9 @@ def run(args: CorrectArgs) -> dict:
     results = [_corrected_clip(clip, i, bank, tracked, args.policy) for i, clip in enumerate(clips)]
     write_dataset(args.out, (clip for clip, _ in results), info={"corrected_from": str(args.dataset), "policy": str(args.policy)})
     per_clip = [row for _, row in results]
-    tracked_frames = np.concatenate([tracked.error[int(s) : int(s) + int(n)] for s, n in zip(bank.start, bank.length)])
-    # Quality before and after on the same frames: the kept runs (a fall's jump back is no motion).
     spans = [slice(int(s), int(s) + int(n)) for s, n in zip(bank.start, bank.length)]
+    tracked_frames = np.concatenate([tracked.error[sl] for sl in spans])
+    # Quality before and after on the same frames: the kept runs (a fall's jump back is no motion).
     before = [run for sl in spans for run in kept_runs(bank.body_pos[sl].numpy(), tracked.kept[sl])]
     after = [run for sl in spans for run in kept_runs(tracked.body_pos[sl], tracked.kept[sl])]
     summary = {

@@ -114,6 +114,17 @@ def _file_name(index: int, clip: MotionClip) -> str:
     return f"{index:05d}_{label}.npz"
 
 
+def check_dataset_output(out_dir: str | Path) -> Path:
+    """`out_dir` if a dataset may be written there (absent or an empty folder), else a UserError:
+    commands call it before long work so a bad --out is refused before anything runs."""
+    root = Path(out_dir)
+    if root.exists() and not root.is_dir():
+        raise UserError(f"dataset output {root} exists and is not a folder")
+    if root.is_dir() and any(root.iterdir()):
+        raise UserError(f"dataset output {root} is not empty; choose a new folder")
+    return root
+
+
 def write_dataset(out_dir: str | Path, clips: Iterable[MotionClip], info: Optional[dict[str, Any]] = None) -> Dataset:
     """Save each clip (streamed: `clips` may be a generator) and the manifest, all or nothing.
 
@@ -122,11 +133,7 @@ def write_dataset(out_dir: str | Path, clips: Iterable[MotionClip], info: Option
     clip's index and `clip.meta["name"]` (or its source). An `out_dir` that already holds files is
     refused: a dataset is written whole, never merged into another.
     """
-    root = Path(out_dir)
-    if root.exists() and not root.is_dir():
-        raise UserError(f"dataset output {root} exists and is not a folder")
-    if root.is_dir() and any(root.iterdir()):
-        raise UserError(f"dataset output {root} is not empty; choose a new folder")
+    root = check_dataset_output(out_dir)
     root.parent.mkdir(parents=True, exist_ok=True)
     staging = Path(tempfile.mkdtemp(prefix=f".{root.name}.partial-", dir=root.parent))
     try:
