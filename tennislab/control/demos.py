@@ -78,7 +78,8 @@ class RestoreRules:
     chord_weight: float = 3.0
     """weight of the head's chord through the contact step, relative to its length. Chord 3 : face 1
     landed the most aimed returns in (rh1, 30 min, 299 contacts: 11 % against 3 % copied; 6 % at
-    1 : 1, 1 % at 1 : 3, 9 % at 10 : 1)"""
+    1 : 1, 1 % at 1 : 3, 9 % at 10 : 1; a throwaway probe, not kept, 2026-12-19; the 11 % is the
+    `expert_in_rate` of `control pretrain --restore-aim`'s summary.json)"""
     face_weight: float = 1.0
     """weight of the racket's orientation at both ends of the step (1 - cos^2 of half the angle)"""
     stay_weight: float = 0.01
