@@ -21,7 +21,7 @@ from tennislab.control.env import RewardConfig, TaskConfig, TennisEnv, stage_tas
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.io import write_json
-from tennislab.rl.ppo import LATEST, PPOConfig, Trainer
+from tennislab.rl.ppo import KEEP_CHECKPOINTS, LATEST, PPOConfig, Trainer
 from tennislab.rl.vecenv import RslVecEnv
 
 STAGE_PPO = {1: (1e-4, 0.5), 2: (2e-5, 0.2), 3: (1e-5, 0.05)}
@@ -47,6 +47,8 @@ class TrainArgs:
     iterations: int = 1000
     max_hours: Optional[float] = None
     checkpoint_every_min: float = 3.0
+    keep_checkpoints: int = KEEP_CHECKPOINTS
+    """numbered checkpoints kept in the run folder besides latest.pt (0: all of them, e.g. to pick one on held-out data later)"""
     num_envs: int = 256
     launch_pool: int = 2048
     """distinct incoming balls drawn from the launcher at the start"""
@@ -79,8 +81,8 @@ def run(args: TrainArgs) -> dict:
         raise UserError(f"nothing to resume: {args.out / LATEST} does not exist")
     if not args.resume and (args.out / LATEST).is_file():
         raise UserError(f"{args.out} already holds a run: pass --resume to continue it, or choose a new --out")
-    if args.iterations < 1 or args.checkpoint_every_min <= 0 or args.num_envs < 1:
-        raise UserError("iterations, checkpoint_every_min and num_envs must be positive")
+    if args.iterations < 1 or args.checkpoint_every_min <= 0 or args.num_envs < 1 or args.keep_checkpoints < 0:
+        raise UserError("iterations, checkpoint_every_min and num_envs must be positive, keep_checkpoints 0 (all) or more")
     if args.bounce_scale is not None and args.bounce_scale <= 0:
         raise UserError(f"--bounce-scale must be positive, got {args.bounce_scale}")
     torch.set_num_threads(args.torch_threads)
@@ -93,7 +95,7 @@ def run(args: TrainArgs) -> dict:
         "task": "tennis", "stage": args.stage, "style": embedding.style,
         "embedding": str(args.embedding or embedding_path(args.style)), "env": to_dict(task_cfg),
     }
-    trainer = Trainer(env, ppo, args.out, meta=meta)
+    trainer = Trainer(env, ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints)
     if args.resume:
         trainer.load(args.out / LATEST)
     elif args.init_from is not None:

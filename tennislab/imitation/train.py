@@ -25,7 +25,7 @@ from tennislab.imitation.reference import ReferenceBank, build_bank
 from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import load_dataset
-from tennislab.rl.ppo import LATEST, PPOConfig, Trainer
+from tennislab.rl.ppo import KEEP_CHECKPOINTS, LATEST, PPOConfig, Trainer
 from tennislab.rl.vecenv import RslVecEnv
 
 Stage = Literal["pretrain", "finetune"]
@@ -56,6 +56,8 @@ class TrainArgs:
     max_hours: Optional[float] = None
     """stop (with a checkpoint) after this much wall time"""
     checkpoint_every_min: float = 5.0
+    keep_checkpoints: int = KEEP_CHECKPOINTS
+    """numbered checkpoints kept in the run folder besides latest.pt (0: all of them, e.g. to pick one on held-out data later)"""
     power_weight: Optional[float] = None
     """power penalty coefficient; None: 0 for pretrain, FINETUNE_POWER_WEIGHT for finetune"""
     residual_anneal: Optional[tuple[int, int]] = None
@@ -103,8 +105,8 @@ def run(args: TrainArgs) -> dict:
         raise UserError(f"nothing to resume: {args.out / LATEST} does not exist")
     if not args.resume and (args.out / LATEST).is_file():
         raise UserError(f"{args.out} already holds a run: pass --resume to continue it, or choose a new --out")
-    if args.iterations < 1 or args.checkpoint_every_min <= 0:
-        raise UserError("iterations and checkpoint_every_min must be positive")
+    if args.iterations < 1 or args.checkpoint_every_min <= 0 or args.keep_checkpoints < 0:
+        raise UserError("iterations and checkpoint_every_min must be positive, keep_checkpoints 0 (all) or more")
     torch.set_num_threads(args.torch_threads)
     power = args.power_weight if args.power_weight is not None else (FINETUNE_POWER_WEIGHT if args.stage == "finetune" else 0.0)
     env_cfg = dataclasses.replace(args.env, reward=dataclasses.replace(args.env.reward, power_weight=power))
@@ -121,7 +123,7 @@ def run(args: TrainArgs) -> dict:
         "env": to_dict(env_cfg),
         "humanoid": {"shape": dataclasses.asdict(humanoid.shape), "handedness": humanoid.handedness, "backhand": humanoid.backhand},
     }
-    trainer = Trainer(env, args.ppo, args.out, meta=meta)
+    trainer = Trainer(env, args.ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints)
     if args.resume:
         trainer.load(args.out / LATEST)
     elif args.init_from is not None:

@@ -29,7 +29,7 @@ from tennislab.rl.vecenv import POLICY_GROUP, RslVecEnv, policy_observation
 
 LATEST = "latest.pt"
 KEEP_CHECKPOINTS = 3
-"""numbered checkpoints kept besides latest.pt (older ones are deleted)"""
+"""numbered checkpoints kept besides latest.pt by default (older ones are deleted; 0 keeps all)"""
 CHECKPOINT_VERSION = 1
 
 
@@ -116,8 +116,14 @@ class Progress:
 class Trainer:
     """rsl-rl PPO on an RslVecEnv, with checkpoints, TensorBoard and a progress bar."""
 
-    def __init__(self, env: RslVecEnv, cfg: PPOConfig, run_dir: Path, meta: dict[str, Any] | None = None) -> None:
+    def __init__(
+        self, env: RslVecEnv, cfg: PPOConfig, run_dir: Path, meta: dict[str, Any] | None = None,
+        keep_checkpoints: int = KEEP_CHECKPOINTS,
+    ) -> None:
+        if keep_checkpoints < 0:
+            raise UserError("keep_checkpoints must be 0 (keep all) or positive")
         self.env = env
+        self.keep_checkpoints = keep_checkpoints
         self.cfg = cfg
         self.run_dir = Path(run_dir)
         self.meta = dict(meta or {})
@@ -257,8 +263,9 @@ class Trainer:
         path = self.run_dir / f"model_{self.progress.iteration:06d}.pt"
         self.save(path)
         self.save(self.run_dir / LATEST)
-        for old in sorted(self.run_dir.glob("model_*.pt"))[:-KEEP_CHECKPOINTS]:
-            old.unlink()
+        if self.keep_checkpoints:
+            for old in sorted(self.run_dir.glob("model_*.pt"))[:-self.keep_checkpoints]:
+                old.unlink()
         return path
 
 

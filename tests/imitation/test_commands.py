@@ -112,6 +112,8 @@ def test_bad_inputs_are_one_line_errors(sway_data, tmp_path, capsys):
     assert main(["imitate", "correct", data, "--policy", str(tmp_path / "junk.pt"), "--out", str(tmp_path / "o")]) == 2
     assert main(["imitate", "train", str(tmp_path), "--out", str(tmp_path / "run"), *TINY]) == 2  # no dataset there
     assert main(["imitate", "train", data, "--out", str(tmp_path / "run"), "--resume", *TINY]) == 2
+    assert main(["imitate", "train", data, "--out", str(tmp_path / "run"), "--keep-checkpoints", "-1", *TINY]) == 2
     err = capsys.readouterr().err
     assert "no checkpoint" in err and "not a readable checkpoint" in err and "nothing to resume" in err
+    assert "keep_checkpoints 0 (all) or more" in err
     assert "Traceback" not in err and not (tmp_path / "o").exists()

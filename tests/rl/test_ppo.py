@@ -7,6 +7,7 @@ import torch
 from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
+from tennislab.errors import UserError
 from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_policy, load_actor, read_checkpoint
 from tennislab.rl.vecenv import POLICY_GROUP, RslVecEnv, policy_observation
 
@@ -73,6 +74,16 @@ def test_ppo_trains_saves_and_resumes(tmp_path):
     fresh = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "other")
     fresh.load(tmp_path / "run" / LATEST, weights_only=True)
     assert fresh.progress.iteration == 0
+
+
+def test_checkpoint_rotation_keeps_the_newest_or_all(tmp_path):
+    for keep, expected in [(2, ["model_000003.pt", "model_000004.pt"]), (0, [f"model_00000{i}.pt" for i in range(1, 5)])]:
+        trainer = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / str(keep), keep_checkpoints=keep)
+        for _ in range(4):
+            trainer.train(1, show_progress=False)
+        assert sorted(p.name for p in (tmp_path / str(keep)).glob("model_*.pt")) == expected
+    with pytest.raises(UserError):
+        Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "bad", keep_checkpoints=-1)
 
 
 @pytest.mark.slow
