@@ -30,7 +30,7 @@ from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import check_dataset_output, load_dataset, write_dataset
 from tennislab.motion.metrics import foot_sliding, jitter
-from tennislab.rl.ppo import load_actor
+from tennislab.rl.ppo import lineage_samples, load_actor
 from tennislab.rl.vecenv import policy_observation
 
 SUMMARY_NAME = "correction.json"
@@ -184,7 +184,7 @@ def run(args: CorrectArgs) -> dict:
     summary = {
         "dataset": str(args.dataset),
         "policy": str(args.policy),
-        "policy_samples": state.get("progress", {}).get("samples"),
+        "policy_samples": lineage_samples(state),
         "clips": len(clips),
         "frames": int(len(tracked_frames)),
         "mpjpe_m": float(tracked_frames.mean()),

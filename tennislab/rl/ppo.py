@@ -169,8 +169,12 @@ class Trainer:
             self.alg.learning_rate = self.cfg.learning_rate
             for group in self.alg.optimizer.param_groups:
                 group["lr"] = self.cfg.learning_rate
-        if not weights_only:
+        if weights_only:  # a new run starts here: remember what trained these networks before it
+            self.meta["init_from"] = {"path": str(path), "stage": state.get("meta", {}).get("stage"), "samples": lineage_samples(state)}
+        else:
             self.progress = Progress(**state["progress"])
+            if "init_from" in state.get("meta", {}):
+                self.meta.setdefault("init_from", state["meta"]["init_from"])
         return state
 
     # -- the loop -------------------------------------------------------------------------------
@@ -267,6 +271,11 @@ class Trainer:
             for old in sorted(self.run_dir.glob("model_*.pt"))[:-self.keep_checkpoints]:
                 old.unlink()
         return path
+
+
+def lineage_samples(state: dict[str, Any]) -> int:
+    """Samples that trained a checkpoint's networks: its run's and those of the runs it started from."""
+    return int(state.get("progress", {}).get("samples", 0)) + int(state.get("meta", {}).get("init_from", {}).get("samples", 0))
 
 
 def read_checkpoint(path: str | Path) -> dict[str, Any]:

@@ -8,7 +8,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from tennislab.errors import UserError
-from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_policy, load_actor, read_checkpoint
+from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_policy, lineage_samples, load_actor, read_checkpoint
 from tennislab.rl.vecenv import POLICY_GROUP, RslVecEnv, policy_observation
 
 
@@ -74,6 +74,16 @@ def test_ppo_trains_saves_and_resumes(tmp_path):
     fresh = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "other")
     fresh.load(tmp_path / "run" / LATEST, weights_only=True)
     assert fresh.progress.iteration == 0
+    # The new run remembers what trained its networks, through resumes and further generations.
+    assert fresh.meta["init_from"]["samples"] == 4 * 16 * 8
+    fresh.train(1, show_progress=False)
+    resumed_fresh = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "other")
+    resumed_fresh.load(tmp_path / "other" / LATEST)
+    assert resumed_fresh.meta["init_from"]["samples"] == 4 * 16 * 8
+    assert lineage_samples(read_checkpoint(tmp_path / "other" / LATEST)) == 5 * 16 * 8
+    third = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "third")
+    third.load(tmp_path / "other" / LATEST, weights_only=True)
+    assert third.meta["init_from"]["samples"] == 5 * 16 * 8
 
 
 def test_checkpoint_rotation_keeps_the_newest_or_all(tmp_path):
