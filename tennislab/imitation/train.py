@@ -129,7 +129,8 @@ def run(args: TrainArgs) -> dict:
     elif args.init_from is not None:
         trainer.load(args.init_from, weights_only=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    write_resolved_config(args, args.out, name=f"config_{trainer.progress.iteration:06d}.json")
+    resolved = dataclasses.replace(args, power_weight=power, env=env_cfg)  # the reward this run trains on
+    write_resolved_config(resolved, args.out, name=f"config_{trainer.progress.iteration:06d}.json")
     task = env.task
 
     def before_iteration(iteration: int) -> dict[str, float]:

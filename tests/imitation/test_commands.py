@@ -52,6 +52,8 @@ def test_finetune_starts_from_a_checkpoint(sway_data, policy):
     state = read_checkpoint(out / LATEST)
     assert state["progress"]["iteration"] == 1 and state["meta"]["stage"] == "finetune"
     assert state["meta"]["env"]["reward"]["power_weight"] > 0
+    written = json.loads((out / "config_000000.json").read_text())["config"]
+    assert written["power_weight"] == written["env"]["reward"]["power_weight"] == state["meta"]["env"]["reward"]["power_weight"]
 
 
 def test_annealed_residual_scale_is_saved_and_used(sway_data, policy):
