@@ -32,7 +32,8 @@ Stage = Literal["pretrain", "finetune"]
 FINETUNE_POWER_WEIGHT = 1e-8
 """power penalty coefficient of fine-tuning (W^-2). Measured on the generated rh1 library early in
 fine-tuning: sum_j (qdot_j tau_j)^2 averages ~5e5 W^2, so the penalty is ~0.005 per step against
-tracking rewards of 0.15-0.2: it shapes, it does not dominate."""
+tracking rewards of 0.15-0.2. Late in a 4.6e6-sample fine-tuning (2026-12-19, models/imitation/manifest.json
+session_10_*) it averaged 2.7e6 W^2, ~0.027 per step against a mean reward of 0.09: it weighs in."""
 
 IMITATION_LEARNING_RATE = 2e-4
 """fixed learning rate of the imitation policy. rsl-rl's adaptive-KL schedule held its rate at the
