@@ -110,18 +110,19 @@ def run(args: TrainArgs) -> dict:
         raise UserError("iterations and checkpoint_every_min must be positive, keep_checkpoints 0 (all) or more")
     torch.set_num_threads(args.torch_threads)
     power = args.power_weight if args.power_weight is not None else (FINETUNE_POWER_WEIGHT if args.stage == "finetune" else 0.0)
-    env_cfg = dataclasses.replace(args.env, reward=dataclasses.replace(args.env.reward, power_weight=power))
+    reward = dataclasses.replace(args.env.reward, power_weight=power)
+    args = dataclasses.replace(args, power_weight=power, env=dataclasses.replace(args.env, reward=reward))  # the reward it trains on, as written below
     clips = load_clips(args.data)
     bank = build_bank(clips, clips[0].shape, clips[0].fps)
     humanoid = task_humanoid(clips)
-    env = make_env(bank, env_cfg, humanoid)
+    env = make_env(bank, args.env, humanoid)
     meta = {
         "stage": args.stage,
         "data": [str(p) for p in args.data],
         "clips": len(clips),
         "frames": bank.num_frames,
         "fps": bank.fps,
-        "env": to_dict(env_cfg),
+        "env": to_dict(args.env),
         "humanoid": {"shape": dataclasses.asdict(humanoid.shape), "handedness": humanoid.handedness, "backhand": humanoid.backhand},
     }
     trainer = Trainer(env, args.ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints)
@@ -130,12 +131,11 @@ def run(args: TrainArgs) -> dict:
     elif args.init_from is not None:
         trainer.load(args.init_from, weights_only=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    resolved = dataclasses.replace(args, power_weight=power, env=env_cfg)  # the reward this run trains on
-    write_resolved_config(resolved, args.out, name=f"config_{trainer.progress.iteration:06d}.json")
+    write_resolved_config(args, args.out, name=f"config_{trainer.progress.iteration:06d}.json")
     task = env.task
 
     def before_iteration(iteration: int) -> dict[str, float]:
-        task.residual_scale = residual_scale_at(iteration, env_cfg.residual_scale, args.residual_anneal)
+        task.residual_scale = residual_scale_at(iteration, args.env.residual_scale, args.residual_anneal)
         trainer.meta["env"]["residual_scale"] = task.residual_scale  # checkpoints hold the scale in use
         return {"residual_scale": task.residual_scale}
 
