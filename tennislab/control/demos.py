@@ -109,6 +109,14 @@ class PretrainArgs:
     with the expert, whose share halves each round) and every state it visits is labelled with the
     expert's action there; a policy cloned from the expert's states alone drifts off them"""
     dagger_epochs: int = 20
+    physics_dagger_rounds: int = 0
+    """further DAgger rounds in the physics world, after the kinematic ones: the low-level tracker
+    follows the character in MuJoCo and the policy sees the simulated body (paper section 7), as
+    `tennislab eval --world physics` plays it. A clone of kinematic-world states alone meets
+    simulated ones it never saw (velocities of a body lagging its target) and answers them with
+    latents far outside the MVAE's prior; these rounds label those states too"""
+    tracker: Path = Path("models/imitation/policy.pt")
+    """the low-level policy of the physics rounds"""
     batch_size: int = 512
     lr: float = 1e-3
     held_out_fraction: float = 0.1
@@ -606,6 +614,10 @@ def run(args: PretrainArgs) -> dict:
         raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
     if args.minutes <= 0 or args.episode_frames < 2 or args.epochs < 1 or args.fit_iterations < 1:
         raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
+    if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0:
+        raise UserError("dagger_rounds and physics_dagger_rounds must be zero or more")
+    if args.physics_dagger_rounds and not args.tracker.is_file():
+        raise UserError(f"the physics rounds need a low-level tracker: {args.tracker} does not exist")
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
     embedding_file = args.embedding or embedding_path(args.style)
@@ -652,10 +664,12 @@ def run(args: PretrainArgs) -> dict:
                             "env": to_dict(net_task), "pretrained": "behaviour cloning of generated demonstrations"})
     losses = [clone(trainer, obs, actions, rets, held_out, args, args.epochs, torch.ones(len(obs), dtype=torch.bool))]
     generator = torch.Generator().manual_seed(args.seed)
-    for r in range(args.dagger_rounds):
-        beta = 0.5 ** (r + 1)
-        seen, labels, hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, beta, args.fit_iterations, generator,
-                                              args.progress_bar)
+    physics_task = dataclasses.replace(task, world="physics", tracker=str(args.tracker))
+    rounds = [(task, 0.5 ** (r + 1)) for r in range(args.dagger_rounds)]
+    rounds += [(physics_task, 0.5 ** (r + 1)) for r in range(args.physics_dagger_rounds)]
+    for r, (round_task, beta) in enumerate(rounds):
+        seen, labels, hit_rate = dagger_round(trainer, embedding, round_task, expert, moved, schedule, beta, args.fit_iterations,
+                                              generator, args.progress_bar)
         obs = torch.cat([obs, seen.obs[mask]])
         actions = torch.cat([actions, labels[mask]])
         rets = torch.cat([rets, discounted(seen.reward, mask, ppo.gamma)[mask]])
@@ -663,9 +677,11 @@ def run(args: PretrainArgs) -> dict:
         new_rows[-int(mask.sum()):] = True
         held_out = torch.cat([held_out, held_rows])
         losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows)
-                      | {"round": r + 1, "expert_share": beta, "played_hit_rate": hit_rate})
+                      | {"round": r + 1, "world": round_task.world, "expert_share": beta, "played_hit_rate": hit_rate})
     _, _, own_hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, 0.0, 1, generator)
     stats["cloned_policy_hit_rate"] = own_hit_rate
+    if args.physics_dagger_rounds:
+        _, _, stats["cloned_policy_physics_hit_rate"] = dagger_round(trainer, embedding, physics_task, expert, moved, schedule, 0.0, 1, generator)
     args.out.mkdir(parents=True, exist_ok=True)
     trainer.progress.wall_s = time.perf_counter() - began
     trainer.save(args.out / LATEST)

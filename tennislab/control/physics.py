@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from tennislab.control.character import CharacterFrame, KinematicCharacter
+from tennislab.embedding.features import ROOT_VEL
 from tennislab.imitation.tracker import LowLevelTracker
 from tennislab.kinematics.fk import joint_angles_to_rotations, rotations_to_joint_angles
 from tennislab.sim.core import SimConfig
@@ -52,11 +53,17 @@ class SimulatedBody:
         return qpos
 
     def reset(self, mask: np.ndarray) -> None:
-        """Put the bodies of `mask` on their character's current kinematic frame, at rest."""
+        """Put the bodies of `mask` on their character's current kinematic frame, the root moving
+        with the frame's root velocity, and let them observe as that frame (its pose features, velocities
+        included): a body started at rest under a moving character gives the high-level policy a
+        first observation it never met in the kinematic world."""
         rows = torch.as_tensor(np.nonzero(mask)[0])
         kin = self.character.frame
-        self.sim.reset(mask, self._qpos(kin.root_pos[rows], kin.rotations[rows]), np.zeros((len(rows), self.sim.model.nv)))
-        fresh = self.character.body_frame(kin.root_pos[rows], kin.rotations[rows], kin.phase[rows], None)
+        qvel = np.zeros((len(rows), self.sim.model.nv))
+        a = self.layout.root_dof_adr
+        qvel[:, a : a + 3] = kin.features[rows, ROOT_VEL].double().numpy()
+        self.sim.reset(mask, self._qpos(kin.root_pos[rows], kin.rotations[rows]), qvel)
+        fresh = CharacterFrame(**{name: getattr(kin, name)[rows].clone() for name in CharacterFrame.__dataclass_fields__})
         if self.frame is None:
             self.frame = fresh
             return

@@ -116,3 +116,31 @@ def test_restoring_the_contact_aim_brings_the_replayed_racket_to_the_clips():
     assert torch.equal(restored.actions[..., :latent], expert.actions[..., :latent])
     racket, _, _ = replay(embedding, task, expert.start, restored.actions)
     assert torch.allclose(racket, restored.racket)
+
+
+def test_physics_dagger_rounds_label_the_simulated_bodys_states(tmp_path):
+    """A physics round plays the demonstrations with the low-level tracker in MuJoCo: the clone then
+    sees simulated poses, whose every joint rotation varies (the kinematic data holds some still)."""
+    from tests.conftest import RH2_VAE
+
+    from tennislab.control.policy import Controller
+    from tennislab.embedding.features import ROT6D
+
+    out = tmp_path / "bc"
+    summary = run(PretrainArgs(out=out, style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=60, fit_iterations=2,
+                               epochs=1, dagger_rounds=0, physics_dagger_rounds=1, dagger_epochs=1, launch_pool=512,
+                               progress_bar=False))
+    last = summary["clone"][-1]
+    assert last["world"] == "physics" and last["round"] == 1
+    assert 0.0 <= summary["demonstrations"]["cloned_policy_physics_hit_rate"] <= 1.0
+    std = Controller.load(out / "latest.pt").actor.obs_normalizer._std[0, ROT6D]
+    assert (std > 1e-4).all(), "every rotation feature of the simulated body moves"
+
+
+def test_physics_dagger_rounds_need_a_tracker(tmp_path):
+    import pytest
+
+    from tennislab.errors import UserError
+
+    with pytest.raises(UserError, match="tracker"):
+        run(PretrainArgs(out=tmp_path / "bc", physics_dagger_rounds=1, tracker=tmp_path / "missing.pt"))

@@ -12,6 +12,10 @@ def test_the_physics_world_plays_the_simulated_body_and_restarts_a_broken_one(em
     tracker = Path(__file__).resolve().parents[2] / TRACKER
     env = TennisEnv(embedding, stage_task(1, num_envs=2, launch_pool=8, world="physics", tracker=str(tracker), stagger_episodes=False))
     body = env.body
+    # a fresh body observes exactly as its kinematic character, moving with the root's velocity
+    assert torch.equal(body.frame.features, env.character.frame.features)
+    a = body.layout.root_dof_adr
+    assert np.allclose(body.sim.get_state().qvel[:, a : a + 3], env.character.frame.features[:, 3:6].numpy(), atol=1e-5)
     for _ in range(3):
         obs, *_ = env.step(torch.zeros(2, env.num_actions))
     assert torch.isfinite(obs).all()
