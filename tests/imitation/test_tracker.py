@@ -137,3 +137,23 @@ def test_policies_of_the_older_task_are_refused(tmp_path, trained):
     torch.save(state, tmp_path / "old.pt")
     with pytest.raises(UserError, match="older"):
         LowLevelTracker.load(tmp_path / "old.pt", HumanoidConfig(shape=env.bank.shape), env.layout)
+
+
+
+@pytest.mark.parametrize("folder", ["models/imitation", "models/imitation/two_stage"])
+def test_shipped_trackers_load_and_drive_a_standing_player(folder):
+    """Each shipped tracker loads for the default body, acts, and its manifest names it."""
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2] / folder
+    manifest = json.loads((root / "manifest.json").read_text())
+    assert manifest["samples"]["total"] > 0 and manifest["metrics_heldout"]
+    humanoid = HumanoidConfig(residual_root_force=True)
+    sim, (layout,) = make_sim([humanoid], SimConfig(num_worlds=2, nthread=1))
+    tracker = LowLevelTracker.load(root / manifest["policy"], humanoid, layout)
+    state = sim.get_state()
+    pos, quat, angles = (torch.as_tensor(x) for x in layout.get_pose(state.qpos))
+    rotations = joint_angles_to_rotations(quat, angles.reshape(2, -1, 3))
+    ctrl = tracker.act(state, pos, rotations, np.zeros((2, sim.model.nu)))
+    assert np.isfinite(ctrl).all() and np.abs(ctrl[:, layout.pd_actuator_ids]).max() > 0
