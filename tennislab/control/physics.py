@@ -63,7 +63,7 @@ class SimulatedBody:
         a = self.layout.root_dof_adr
         qvel[:, a : a + 3] = kin.features[rows, ROOT_VEL].double().numpy()
         self.sim.reset(mask, self._qpos(kin.root_pos[rows], kin.rotations[rows]), qvel)
-        fresh = CharacterFrame(**{name: getattr(kin, name)[rows].clone() for name in CharacterFrame.__dataclass_fields__})
+        fresh = CharacterFrame(**{name: getattr(kin, name)[rows] for name in CharacterFrame.__dataclass_fields__})  # indexing copies
         if self.frame is None:
             self.frame = fresh
             return

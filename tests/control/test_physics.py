@@ -2,6 +2,7 @@ import numpy as np
 import torch
 
 from tennislab.control.env import TennisEnv, stage_task
+from tennislab.embedding.features import ROOT_VEL
 
 TRACKER = "models/imitation/policy.pt"
 
@@ -15,7 +16,7 @@ def test_the_physics_world_plays_the_simulated_body_and_restarts_a_broken_one(em
     # a fresh body observes exactly as its kinematic character, moving with the root's velocity
     assert torch.equal(body.frame.features, env.character.frame.features)
     a = body.layout.root_dof_adr
-    assert np.allclose(body.sim.get_state().qvel[:, a : a + 3], env.character.frame.features[:, 3:6].numpy(), atol=1e-5)
+    assert np.allclose(body.sim.get_state().qvel[:, a : a + 3], env.character.frame.features[:, ROOT_VEL].numpy(), atol=1e-5)
     for _ in range(3):
         obs, *_ = env.step(torch.zeros(2, env.num_actions))
     assert torch.isfinite(obs).all()
