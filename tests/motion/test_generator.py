@@ -14,7 +14,8 @@ from tennislab.kinematics.rotations import quat_apply
 from tennislab.motion.clip import STROKES
 from tennislab.motion.dataset import load_dataset
 from tennislab.motion.generator import GRIPS, GenerateArgs, generate_clips, run
-from tennislab.motion.generator.footwork import leg_ik, two_bone_ik
+from tennislab.motion.generator.footwork import leg_ik, min_jerk, two_bone_ik
+from tennislab.motion.generator.plan import MAX_RUN_ACCELERATION, MAX_RUN_SPEED, max_move, rest_position
 from tennislab.motion.metrics import foot_sliding
 from tennislab.motion.phase import phase_labels
 
@@ -70,6 +71,54 @@ def test_planted_feet_do_not_slide_and_stay_on_the_ground(generated):
         ankles = pos[:, [JOINT_INDEX["L_Ankle"], JOINT_INDEX["R_Ankle"]], 2]
         assert ankles.min() > 0.05  # never through the floor
         assert pos[:, JOINT_INDEX["Head"], 2].min() > 1.1  # crouches, never collapses
+
+
+def test_the_pelvis_runs_and_stops_within_human_limits(generated):
+    """The library once asked for 14 m/s dashes and 6 g stops, which no simulated body follows."""
+    _, clips = generated
+    speeds, accelerations = [], []
+    for clip in clips:
+        velocity = np.diff(clip.root_pos[:, :2], axis=0) * clip.fps
+        speeds.append(np.linalg.norm(velocity, axis=1))
+        accelerations.append(np.linalg.norm(np.diff(velocity, axis=0) * clip.fps, axis=1))
+    speed, acceleration = np.concatenate(speeds), np.concatenate(accelerations)
+    assert speed.max() <= MAX_RUN_SPEED
+    # Moves at the limit read a little over it in 30 fps differences, and solved hitting positions
+    # can leave no wait that meets both runs exactly (a little over again).
+    assert np.percentile(acceleration, 99) <= 1.1 * MAX_RUN_ACCELERATION
+    assert acceleration.max() <= 1.4 * MAX_RUN_ACCELERATION
+
+
+@pytest.mark.parametrize("seconds", [0.3, 0.6, 1.0, 2.5])
+def test_the_longest_move_in_a_time_meets_one_limit_and_breaks_neither(seconds):
+    t = np.linspace(0.0, seconds, 20001)
+    path = min_jerk(np.array([0.0, seconds]), np.array([0.0, max_move(seconds)]), t)
+    speed = np.gradient(path, t)
+    acceleration = np.gradient(speed, t)
+    ratios = np.abs(speed).max() / MAX_RUN_SPEED, np.abs(acceleration).max() / MAX_RUN_ACCELERATION
+    assert max(ratios) == pytest.approx(1.0, abs=2e-3)
+    assert min(ratios) <= 1.0 + 2e-3
+
+
+def test_the_wait_between_shots_is_the_nearest_point_both_runs_reach():
+    goal = np.array([0.0, -14.0])
+    reaches = [(np.array([2.0, -12.0]), 1.0), (np.array([-1.2, -12.2]), 0.8)]
+    wait = rest_position(goal, reaches)
+    radii = [max_move(seconds) for _, seconds in reaches]
+    grid = np.stack(np.meshgrid(np.linspace(-3, 3, 601), np.linspace(-15, -9, 601)), axis=-1).reshape(-1, 2)
+    inside = np.all([np.linalg.norm(grid - c, axis=1) <= r for (c, _), r in zip(reaches, radii)], axis=0)
+    assert inside.any()
+    best = grid[inside][np.argmin(np.linalg.norm(grid[inside] - goal, axis=1))]
+    for (centre, _), radius in zip(reaches, radii):
+        assert np.linalg.norm(wait - centre) <= radius + 1e-6
+    assert np.linalg.norm(wait - goal) <= np.linalg.norm(best - goal) + 1e-6
+    np.testing.assert_allclose(wait, best, atol=0.02)
+    np.testing.assert_allclose(rest_position(goal, [(goal + 0.1, 1.0)]), goal)  # reachable: wait at the goal
+    # Runs too short to meet: both overshoot their limit by the same factor.
+    far = [(np.array([2.0, -12.0]), 0.5), (np.array([-1.2, -12.2]), 0.4)]
+    wait = rest_position(goal, far)
+    overshoot = [np.linalg.norm(wait - c) / max_move(t) for c, t in far]
+    assert overshoot[0] == pytest.approx(overshoot[1]) and overshoot[0] > 1.0
 
 
 def test_labels_cover_strokes_and_give_a_phase(generated):

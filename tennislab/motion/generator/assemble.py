@@ -15,16 +15,26 @@ import numpy as np
 from tennislab.humanoid.skeleton import JOINT_INDEX, NUM_JOINTS, ankle_height, rest_positions
 from tennislab.motion.generator import footwork
 from tennislab.motion.generator.footwork import Plant
-from tennislab.motion.generator.plan import FPS, PointPlan
+from tennislab.motion.generator.plan import (
+    FPS,
+    HOLD_AFTER_CONTACT_S,
+    MIN_RECOVERY_S,
+    SERVE_LANDING,
+    SERVE_LANDING_S,
+    SERVE_STANCE,
+    SPLIT_LANDING_S,
+    PointPlan,
+    approach_window,
+    recovery_target,
+    recovery_window,
+    rest_position,
+)
 from tennislab.motion.generator.poses import TEMPLATES, RacketPoints, template_angles
 from tennislab.motion.generator.styles import Style
 
 Swings = Literal["keyed", "aimed"]
 """keyed: the swing passes contact as the key poses' cubic gives; aimed: the face and the head's
 path at contact are chosen to return a typical ball deep into the far court (generator.aim)"""
-
-SPLIT_LANDING_S = 0.133
-"""split-step landing after the opponent's contact (facts.md)"""
 
 SWING_WARP = 3.0
 """how much faster than its average pace a swing passes through contact (at most 3: monotone)"""
@@ -254,6 +264,31 @@ class PointBuilder:
     def _ready_feet(self, centre: np.ndarray, width: float) -> list[tuple[np.ndarray, float]]:
         return [(centre + [-width, -0.03], 0.18), (centre + [width, -0.03], -0.18)]
 
+    def _waits(self, hits: list[np.ndarray]) -> tuple[list[Optional[np.ndarray]], np.ndarray]:
+        """Per shot, where the pelvis waits for it at its split step (None for a serve), and where
+        it recovers to after the last shot. Each wait is the point nearest the recovery position
+        that the pelvis reaches from its previous hitting position (or serve landing) in time and
+        leaves in time to reach the next one: the solved hitting positions differ from the plan's
+        guesses by ~0.2 m, which the plan's own limits cannot foresee."""
+        plan, s = self.plan, self.scale
+        waits: list[Optional[np.ndarray]] = []
+        leave: Optional[tuple[float, np.ndarray]] = None
+        for shot, hit in zip(plan.shots, hits):
+            tc = shot.contact_frame / FPS
+            if shot.stroke == "serve":
+                waits.append(None)
+                leave = (tc + SERVE_LANDING_S, hit + SERVE_LANDING * s)
+                continue
+            reach_hit = (hit, approach_window(shot.contact_frame, shot.setup_lead, shot.prev_opponent_frame))
+            if leave is None:
+                waits.append(rest_position(plan.recovery_xy, [reach_hit]))
+            else:
+                window = recovery_window(leave[0], shot.prev_opponent_frame, plan.num_frames)
+                waits.append(rest_position(plan.recovery_xy, [(leave[1], window), reach_hit]) if window > MIN_RECOVERY_S else leave[1].copy())
+            leave = (tc + HOLD_AFTER_CONTACT_S * shot.tempo, hit)
+        assert leave is not None
+        return waits, recovery_target(leave[1], plan.recovery_xy, recovery_window(leave[0], None, plan.num_frames))
+
     def lower_body_plan(self) -> tuple[list[Plant], tuple[np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]:
         """Footsteps, pelvis xy keys (times, (K, 2)) and pelvis height keys (times, (K,))."""
         plan, rng, s = self.plan, self.rng, self.scale
@@ -306,13 +341,14 @@ class PointBuilder:
         xy_keys: list[tuple[float, np.ndarray]] = []
         z_keys: list[tuple[float, float]] = []
         first = plan.shots[0]
+        waits, final_wait = self._waits([contact_keys[i].root[:2] for i in range(len(plan.shots))])
         if first.stroke == "serve":
             key = contact_keys[0]
-            stance_centre = key.root[:2] - np.array([0.1, 0.45]) * s
+            stance_centre = key.root[:2] + SERVE_STANCE * s
             feet0 = [(stance_centre + [0.1 * s, 0.28 * s], -0.8), (stance_centre + [-0.06 * s, -0.3 * s], -1.45)]
             start_xy = stance_centre
         else:
-            start_xy = plan.recovery_xy.copy()
+            start_xy = waits[0]
             feet0 = self._ready_feet(start_xy, 0.33 * s)
         for f in (0, 1):
             put(f, -1.0, -1.0, *feet0[f])
@@ -325,13 +361,13 @@ class PointBuilder:
             hit = key.root[:2]
             if shot.stroke == "serve":
                 stance_centre = xy_keys[0][1]
-                xy_keys += [(tc - 0.5, stance_centre), (tc - 0.22, stance_centre + 0.25 * (hit - stance_centre)), (tc, hit)]
+                xy_keys += [(tc - 0.5, stance_centre), (tc, hit)]
                 z_keys += [(tc - 1.35, self.ready_z + 0.04), (tc - 0.5, self.rest_z - 0.17 * s), (tc, float(key.root[2]))]
                 # The serve's jump: both feet leave before contact; the front foot lands in the court first.
                 put(0, tc - 0.22, tc + 0.22, stance_centre + [0.25 * s, 0.75 * s], -0.35)
                 put(1, tc - 0.2, tc + 0.45, stance_centre + [0.6 * s, 0.85 * s], -0.7)
-                after_hit = tc + 0.45
-                landing = stance_centre + [0.4 * s, 0.75 * s]
+                after_hit = tc + SERVE_LANDING_S
+                landing = key.root[:2] + SERVE_LANDING * s
                 xy_keys.append((after_hit, landing))
                 z_keys.append((tc + 0.3, self.ready_z - 0.06 * s))
                 here = landing
@@ -343,7 +379,7 @@ class PointBuilder:
                     put(f, t_split - 0.2, t_split - 0.005 * f, *split_feet[f])
                 xy_keys.append((t_split, here))
                 z_keys += [(t_split - 0.1, self.ready_z + 0.05 * s), (t_split + 0.07, self.ready_z - 0.06 * s)]
-                t_setup = tc - rng.uniform(0.28, 0.36) * tau
+                t_setup = tc - shot.setup_lead
                 stance = self._within_reach(self._stance(shot.stroke, hit), key.root)
                 moving_right = hit[0] > here[0]
                 first_foot = 1 if moving_right else 0
@@ -354,17 +390,17 @@ class PointBuilder:
                 if (n_guess % 2 == 1) != (first_foot == 1):
                     first_foot = 1 - first_foot
                 walk(stance, t_split + 0.04, t_setup, first_foot, stride)
-                t_hold = tc + 0.3 * tau
+                t_hold = tc + HOLD_AFTER_CONTACT_S * tau
                 xy_keys += [(t_setup, hit), (t_hold, hit)]
                 z_keys += [(t_setup, float(key.root[2])), (t_hold, float(key.root[2]))]
                 after_hit = t_hold
                 here = hit
-            # recovery toward the waiting position, finished before the next split step's hop
+            # recovery to where the next shot is waited for, finished before its split step's hop
             nxt = plan.shots[i + 1] if i + 1 < len(plan.shots) else None
-            t_end = (nxt.prev_opponent_frame / FPS + SPLIT_LANDING_S - 0.28) if nxt else after_hit + 1.3
-            t_end = min(t_end, plan.num_frames / FPS - 0.05)
-            if t_end - after_hit > 0.35:
-                target = plan.recovery_xy
+            window = recovery_window(after_hit, nxt.prev_opponent_frame if nxt else None, plan.num_frames)
+            t_end = after_hit + window
+            if window > MIN_RECOVERY_S:
+                target = waits[i + 1] if nxt else final_wait
                 ready = self._ready_feet(target, 0.33 * s)
                 walk(ready, after_hit + 0.05, t_end, 1 if target[0] > here[0] else 0, rng.uniform(0.55, 0.7) * s)
                 xy_keys.append((t_end, target))
