@@ -17,14 +17,12 @@ from tennislab.motion.generator import footwork
 from tennislab.motion.generator.footwork import Plant
 from tennislab.motion.generator.plan import (
     FPS,
-    HOLD_AFTER_CONTACT_S,
     MIN_RECOVERY_S,
-    SERVE_LANDING,
-    SERVE_LANDING_S,
     SERVE_STANCE,
     SPLIT_LANDING_S,
     PointPlan,
     approach_window,
+    recovery_start,
     recovery_target,
     recovery_window,
     rest_position,
@@ -274,18 +272,16 @@ class PointBuilder:
         waits: list[Optional[np.ndarray]] = []
         leave: Optional[tuple[float, np.ndarray]] = None
         for shot, hit in zip(plan.shots, hits):
-            tc = shot.contact_frame / FPS
             if shot.stroke == "serve":
                 waits.append(None)
-                leave = (tc + SERVE_LANDING_S, hit + SERVE_LANDING * s)
-                continue
-            reach_hit = (hit, approach_window(shot.contact_frame, shot.setup_lead, shot.prev_opponent_frame))
-            if leave is None:
-                waits.append(rest_position(plan.recovery_xy, [reach_hit]))
             else:
-                window = recovery_window(leave[0], shot.prev_opponent_frame, plan.num_frames)
-                waits.append(rest_position(plan.recovery_xy, [(leave[1], window), reach_hit]) if window > MIN_RECOVERY_S else leave[1].copy())
-            leave = (tc + HOLD_AFTER_CONTACT_S * shot.tempo, hit)
+                reach_hit = (hit, approach_window(shot.contact_frame, shot.setup_lead, shot.prev_opponent_frame))
+                if leave is None:
+                    waits.append(rest_position(plan.recovery_xy, [reach_hit]))
+                else:
+                    window = recovery_window(leave[0], shot.prev_opponent_frame, plan.num_frames)
+                    waits.append(rest_position(plan.recovery_xy, [(leave[1], window), reach_hit]) if window > MIN_RECOVERY_S else leave[1].copy())
+            leave = recovery_start(shot, hit, s)
         assert leave is not None
         return waits, recovery_target(leave[1], plan.recovery_xy, recovery_window(leave[0], None, plan.num_frames))
 
@@ -357,7 +353,7 @@ class PointBuilder:
         here = start_xy
         for i, shot in enumerate(plan.shots):
             key = contact_keys[i]
-            tc, tau = shot.contact_frame / FPS, shot.tempo
+            tc = shot.contact_frame / FPS
             hit = key.root[:2]
             if shot.stroke == "serve":
                 stance_centre = xy_keys[0][1]
@@ -366,11 +362,9 @@ class PointBuilder:
                 # The serve's jump: both feet leave before contact; the front foot lands in the court first.
                 put(0, tc - 0.22, tc + 0.22, stance_centre + [0.25 * s, 0.75 * s], -0.35)
                 put(1, tc - 0.2, tc + 0.45, stance_centre + [0.6 * s, 0.85 * s], -0.7)
-                after_hit = tc + SERVE_LANDING_S
-                landing = key.root[:2] + SERVE_LANDING * s
-                xy_keys.append((after_hit, landing))
+                after_hit, here = recovery_start(shot, hit, s)  # the landing
+                xy_keys.append((after_hit, here))
                 z_keys.append((tc + 0.3, self.ready_z - 0.06 * s))
-                here = landing
             else:
                 t_split = shot.prev_opponent_frame / FPS + SPLIT_LANDING_S
                 width = rng.uniform(0.34, 0.42) * s
@@ -390,11 +384,9 @@ class PointBuilder:
                 if (n_guess % 2 == 1) != (first_foot == 1):
                     first_foot = 1 - first_foot
                 walk(stance, t_split + 0.04, t_setup, first_foot, stride)
-                t_hold = tc + HOLD_AFTER_CONTACT_S * tau
-                xy_keys += [(t_setup, hit), (t_hold, hit)]
-                z_keys += [(t_setup, float(key.root[2])), (t_hold, float(key.root[2]))]
-                after_hit = t_hold
-                here = hit
+                after_hit, here = recovery_start(shot, hit, s)  # the hold after contact ends here
+                xy_keys += [(t_setup, hit), (after_hit, hit)]
+                z_keys += [(t_setup, float(key.root[2])), (after_hit, float(key.root[2]))]
             # recovery to where the next shot is waited for, finished before its split step's hop
             nxt = plan.shots[i + 1] if i + 1 < len(plan.shots) else None
             window = recovery_window(after_hit, nxt.prev_opponent_frame if nxt else None, plan.num_frames)

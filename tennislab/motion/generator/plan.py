@@ -147,6 +147,15 @@ def _groundstroke(style: Style, rng: np.random.Generator, from_xy: np.ndarray, t
     return stroke, contact, root
 
 
+def recovery_start(shot: Shot, hit_xy: np.ndarray, scale: float) -> tuple[float, np.ndarray]:
+    """When and where the pelvis starts its recovery after `shot`: its hitting position `hit_xy`
+    once the hold after contact is over, or the serve's landing (`scale`: body height / 1.85 m)."""
+    tc = shot.contact_frame / FPS
+    if shot.stroke == "serve":
+        return tc + SERVE_LANDING_S, hit_xy[:2] + SERVE_LANDING * scale
+    return tc + HOLD_AFTER_CONTACT_S * shot.tempo, np.asarray(hit_xy[:2], float).copy()
+
+
 def recovery_window(after_hit: float, next_opponent_frame: int | None, end_frame: int | None) -> float:
     """Seconds from the pelvis leaving its hitting (or serve landing) position to the end of the
     recovery: until shortly before the next split step, or the point's end after its last shot."""
@@ -209,7 +218,7 @@ def plan_point(style: Style, rng: np.random.Generator) -> PointPlan:
         contact[2] = _contact_height("serve", style, rng)
         t_contact = t + rng.uniform(1.25, 1.45)  # toss release ~0.85 s before contact, stance before
         shots.append(Shot("serve", _frame(t_contact), contact, root, 1.0, None, 0.0))
-        leave = (shots[-1].contact_frame / FPS + SERVE_LANDING_S, root[:2] + SERVE_LANDING * scale)
+        leave = recovery_start(shots[-1], root, scale)
         t = t_contact + rng.uniform(0.9, 1.15)  # serve flight plus the return's swing
     else:
         t += rng.uniform(0.3, 0.6)
@@ -225,7 +234,7 @@ def plan_point(style: Style, rng: np.random.Generator) -> PointPlan:
         setup_lead = rng.uniform(*SETUP_LEAD_S) * tempo
         stroke, contact, root = _groundstroke(style, rng, here, approach_window(frame, setup_lead, opponent[-1]))
         shots.append(Shot(stroke, frame, contact, root, tempo, opponent[-1], setup_lead))
-        leave = (frame / FPS + HOLD_AFTER_CONTACT_S * tempo, root[:2].copy())
+        leave = recovery_start(shots[-1], root, scale)
         t = frame / FPS + rng.uniform(0.9, 1.2)
         if k < rally_length - 1:
             opponent.append(_frame(t))
