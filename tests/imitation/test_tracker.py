@@ -1,6 +1,8 @@
 """The low-level tracker: same observation and controls as training, any player of any world."""
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -142,9 +144,6 @@ def test_policies_of_the_older_task_are_refused(tmp_path, trained):
 @pytest.mark.parametrize("folder", ["models/imitation", "models/imitation/two_stage"])
 def test_shipped_trackers_load_and_drive_a_standing_player(folder):
     """Each shipped tracker loads for the default body, acts, and its manifest names it."""
-    import json
-    from pathlib import Path
-
     root = Path(__file__).resolve().parents[2] / folder
     manifest = json.loads((root / "manifest.json").read_text())
     assert manifest["samples"]["total"] > 0 and manifest["metrics_heldout"]
