@@ -39,6 +39,13 @@ def jitter(positions: Any, fps: float) -> Any:
     return jitter_terms(positions, fps).mean(-1).mean(-1) / 1000.0
 
 
+def pelvis_run_terms(root_pos: np.ndarray, fps: float) -> tuple[np.ndarray, np.ndarray]:
+    """Horizontal pelvis speed (T-1,) in m/s and acceleration (T-2,) in m/s^2 by frame differences:
+    how fast a clip asks a body to run and to stop."""
+    velocity = np.diff(np.asarray(root_pos)[:, :2], axis=0) * fps
+    return np.linalg.norm(velocity, axis=1), np.linalg.norm(np.diff(velocity, axis=0) * fps, axis=1)
+
+
 def sole_points(positions: Any, shape: BodyShape = BodyShape()) -> Any:
     """(..., T, 4, 3) sole points under the ankle and toe joints of 24-joint positions."""
     rest_height = rest_positions(shape)[list(FOOT_JOINTS), 2]

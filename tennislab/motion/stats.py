@@ -1,4 +1,5 @@
-"""Dataset statistics: how much motion, of which kind, and how clean (jitter, foot sliding).
+"""Dataset statistics: how much motion, of which kind, how clean (jitter, foot sliding) and how
+hard to run (pelvis speed and acceleration, which a simulated body has to follow).
 
 The quality figures pool every frame of every clip (a long clip weighs more than a short one)
 and skip the frames the clips mark invalid.
@@ -10,10 +11,11 @@ import dataclasses
 from collections import Counter
 from typing import Iterable
 
+import numpy as np
 
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import shot_counts, style_code
-from tennislab.motion.metrics import foot_slide_terms, jitter_terms, masked, sole_points
+from tennislab.motion.metrics import foot_slide_terms, jitter_terms, masked, pelvis_run_terms, sole_points
 
 
 @dataclasses.dataclass
@@ -30,6 +32,12 @@ class MotionStats:
     """mean horizontal slide per frame of the grounded sole points, cm"""
     foot_contact_share: float = float("nan")
     """share of sole-point frame pairs in ground contact"""
+    pelvis_speed_p99_m_s: float = float("nan")
+    pelvis_speed_max_m_s: float = float("nan")
+    """horizontal pelvis speed over valid frame pairs"""
+    pelvis_acceleration_p99_m_s2: float = float("nan")
+    pelvis_acceleration_max_m_s2: float = float("nan")
+    """horizontal pelvis acceleration over valid frame triples"""
 
 
 def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
@@ -39,6 +47,8 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
     by_source: Counter[str] = Counter()
     shots: Counter[str] = Counter()
     jitter_sum = jitter_count = slide_sum = contact_count = pair_count = 0.0
+    speeds: list[np.ndarray] = []
+    accelerations: list[np.ndarray] = []
     for clip in clips:
         minutes = clip.duration_s / 60.0
         stats.clips += 1
@@ -60,6 +70,10 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
             slide_sum += float(masked(displacement, contact).sum())
             contact_count += float(contact.sum())
             pair_count += float(((valid[1:] & valid[:-1]).sum()) * contact.shape[1])
+        if clip.num_frames >= 3:
+            speed, acceleration = pelvis_run_terms(clip.root_pos, clip.fps)
+            speeds.append(speed[valid[1:] & valid[:-1]])
+            accelerations.append(acceleration[valid[2:] & valid[1:-1] & valid[:-2]])
     stats.minutes_by_style = dict(sorted(by_style.items()))
     stats.minutes_by_source = dict(sorted(by_source.items()))
     stats.shots = dict(sorted(shots.items()))
@@ -69,6 +83,12 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
         stats.foot_sliding_cm = 100.0 * slide_sum / contact_count
     if pair_count:
         stats.foot_contact_share = contact_count / pair_count
+    for values, p99, top in ((speeds, "pelvis_speed_p99_m_s", "pelvis_speed_max_m_s"),
+                             (accelerations, "pelvis_acceleration_p99_m_s2", "pelvis_acceleration_max_m_s2")):
+        pooled = np.concatenate(values) if values else np.zeros(0)
+        if pooled.size:
+            setattr(stats, p99, float(np.percentile(pooled, 99)))
+            setattr(stats, top, float(pooled.max()))
     return stats
 
 
@@ -85,4 +105,6 @@ def format_stats(stats: MotionStats) -> str:
         f"shots        {sum(stats.shots.values())}: {parts(stats.shots, '{}')}",
         f"jitter       {stats.jitter_1e3_m_s3:.3f} x 10^3 m/s^3",
         f"foot sliding {stats.foot_sliding_cm:.3f} cm ({100 * stats.foot_contact_share:.0f}% of sole points grounded)",
+        f"pelvis run   speed p99 {stats.pelvis_speed_p99_m_s:.2f}, max {stats.pelvis_speed_max_m_s:.2f} m/s; "
+        f"acceleration p99 {stats.pelvis_acceleration_p99_m_s2:.1f}, max {stats.pelvis_acceleration_max_m_s2:.1f} m/s^2",
     ])

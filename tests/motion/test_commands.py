@@ -48,6 +48,7 @@ def test_stats_of_a_still_clip_and_bad_paths(tmp_path, make_clip, capsys):
     assert main(["motion", "stats", str(tmp_path / "ds"), "--json"]) == 0
     stats = json.loads(capsys.readouterr().out)
     assert stats["jitter_1e3_m_s3"] == pytest.approx(0.0, abs=1e-9) and stats["shots"] == {"forehand": 1}
+    assert stats["pelvis_speed_max_m_s"] == 0.0 and stats["pelvis_acceleration_max_m_s2"] == 0.0
     assert main(["motion", "stats", str(tmp_path / "nowhere")]) == 2
     assert main(["motion", "stats", str(tmp_path / "ds"), "--style", "lh2"]) == 2
 
@@ -64,3 +65,14 @@ def test_render_writes_a_video(tmp_path, make_clip):
     assert main(["motion", "render", str(tmp_path / "c.npz"), "--out", str(tmp_path / "c.avi")]) == 2
     assert load_clip(tmp_path / "c.npz").num_frames == 6
 
+
+def test_stats_measure_how_fast_the_pelvis_runs_and_stops(tmp_path, make_clip, capsys):
+    clip = make_clip(frames=20)
+    steps = np.minimum(np.arange(20), 10) * 0.1  # 0.1 m a frame (3 m/s at 30 fps), then a dead stop
+    clip.root_pos[:] = np.stack([steps, np.full(20, -12.0), np.full(20, 1.0)], axis=1)
+    write_dataset(tmp_path / "ds", [clip])
+    capsys.readouterr()
+    assert main(["motion", "stats", str(tmp_path / "ds"), "--json"]) == 0
+    stats = json.loads(capsys.readouterr().out)
+    assert stats["pelvis_speed_max_m_s"] == pytest.approx(0.1 * clip.fps)
+    assert stats["pelvis_acceleration_max_m_s2"] == pytest.approx(0.1 * clip.fps**2)  # stopped within one frame

@@ -16,7 +16,7 @@ from tennislab.motion.dataset import load_dataset
 from tennislab.motion.generator import GRIPS, GenerateArgs, generate_clips, run
 from tennislab.motion.generator.footwork import leg_ik, min_jerk, two_bone_ik
 from tennislab.motion.generator.plan import MAX_RUN_ACCELERATION, MAX_RUN_SPEED, max_move, rest_position
-from tennislab.motion.metrics import foot_sliding
+from tennislab.motion.metrics import foot_sliding, pelvis_run_terms
 from tennislab.motion.phase import phase_labels
 
 MINUTES = 0.25
@@ -76,12 +76,8 @@ def test_planted_feet_do_not_slide_and_stay_on_the_ground(generated):
 def test_the_pelvis_runs_and_stops_within_human_limits(generated):
     """The library once asked for 14 m/s dashes and 6 g stops, which no simulated body follows."""
     _, clips = generated
-    speeds, accelerations = [], []
-    for clip in clips:
-        velocity = np.diff(clip.root_pos[:, :2], axis=0) * clip.fps
-        speeds.append(np.linalg.norm(velocity, axis=1))
-        accelerations.append(np.linalg.norm(np.diff(velocity, axis=0) * clip.fps, axis=1))
-    speed, acceleration = np.concatenate(speeds), np.concatenate(accelerations)
+    terms = [pelvis_run_terms(clip.root_pos, clip.fps) for clip in clips]
+    speed, acceleration = (np.concatenate(parts) for parts in zip(*terms))
     assert speed.max() <= MAX_RUN_SPEED
     # Moves at the limit read a little over it in 30 fps differences, and solved hitting positions
     # can leave no wait that meets both runs exactly (a little over again).
