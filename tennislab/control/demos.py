@@ -25,7 +25,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -138,6 +138,13 @@ class PretrainArgs:
     Measured on rh1 (30 min): the demonstrations land 11 % in instead of 3 %, but the clone hits
     0.28 of the protocol's balls and lands 0.008 in, against 0.34 and 0.007 without: off by default"""
     restore_rules: RestoreRules = dataclasses.field(default_factory=RestoreRules)
+    meet_in: Literal["kinematic", "physics"] = "kinematic"
+    """which racket the demonstrated balls are moved to meet: the kinematic replay's, or the one
+    the physics world swings when the tracker follows that replay. Measured on 5 min of rh1, the
+    simulated head is 0.76 m (median) from the kinematic one at contact, and 0.56 m even at the
+    best time shift: balls met kinematically are missed in physics even when the expert plays, so
+    the physics DAgger rounds never see a hit. "physics" also plays the hindsight-target passes
+    there (needs --tracker)"""
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
     """the network of the PPO stages that fine-tune the result"""
@@ -481,6 +488,7 @@ class Played:
     obs: torch.Tensor      # (B, T, D) before each step
     reward: torch.Tensor   # (B, T)
     outcome: dict          # per (clip, ball slot): hit, in, landing, topspin
+    racket: Optional[torch.Tensor] = None  # (B, T + 1, 3) the played racket head centre per frame (0: start)
 
 
 def play(env: DemonstrationEnv, expert: Expert) -> Played:
@@ -489,10 +497,11 @@ def play(env: DemonstrationEnv, expert: Expert) -> Played:
     b, k = env.schedule.frame.shape
     landing = np.full((b, k, 2), np.nan)
     hit, landed_in, topspin = np.zeros((b, k), bool), np.zeros((b, k), bool), np.zeros((b, k), bool)
-    obs, rewards = [env.observe()], []
+    obs, rewards, racket = [env.observe()], [], [env.player_frame.racket_centre.clone()]
     for t in range(steps):
         o, r, _, _, _ = env.step(expert.actions[:, t])
         rewards.append(r)
+        racket.append(env.player_frame.racket_centre.clone())
         if t < steps - 1:
             obs.append(o)
         slot = env.balls_launched - 1
@@ -503,7 +512,7 @@ def play(env: DemonstrationEnv, expert: Expert) -> Played:
         topspin[rows, slots] = env.balls.estimated_topspin[rows]
         landing[rows, slots] = env.balls.estimated_bounce[rows]
     return Played(obs=torch.stack(obs, 1), reward=torch.stack(rewards, 1),
-                  outcome={"hit": hit, "in": landed_in & hit, "landing": landing, "topspin": topspin})
+                  outcome={"hit": hit, "in": landed_in & hit, "landing": landing, "topspin": topspin}, racket=torch.stack(racket, 1))
 
 
 def dagger_round(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig, expert: Expert, pool: Launch,
@@ -532,6 +541,13 @@ def dagger_round(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig,
     shots = env.balls.take_finished()
     hit_rate = float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
     return Played(obs=torch.stack(seen, 1), reward=torch.stack(rewards, 1), outcome={}), torch.stack(labels, 1), hit_rate
+
+
+def contact_gap(expert: Expert, racket: torch.Tensor) -> float:
+    """Median distance at the demonstrated contacts between the expert's kinematic racket head and
+    `racket` (B, T + 1, 3), the same swing played elsewhere (the physics world)."""
+    gaps = [float((racket[b, k] - expert.racket[b, k]).norm()) for b, frames in enumerate(expert.contacts) for k in frames]
+    return float(np.median(gaps)) if gaps else float("nan")
 
 
 def discounted(reward: torch.Tensor, valid: torch.Tensor, gamma: float) -> torch.Tensor:
@@ -616,8 +632,8 @@ def run(args: PretrainArgs) -> dict:
         raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
     if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0:
         raise UserError("dagger_rounds and physics_dagger_rounds must be zero or more")
-    if args.physics_dagger_rounds and not args.tracker.is_file():
-        raise UserError(f"the physics rounds need a low-level tracker: {args.tracker} does not exist")
+    if (args.physics_dagger_rounds or args.meet_in == "physics") and not args.tracker.is_file():
+        raise UserError(f"the physics world needs a low-level tracker: {args.tracker} does not exist")
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
     embedding_file = args.embedding or embedding_path(args.style)
@@ -636,17 +652,25 @@ def run(args: PretrainArgs) -> dict:
                         expert.contacts, expert.actions.shape[1], task, args.aim_rules, np.random.default_rng(args.seed), args.progress_bar)
         expert = aimed(embedding, task, expert, choice, window)
         aim_stats["aim"] = choice.stats()
+    physics_task = dataclasses.replace(task, world="physics", tracker=str(args.tracker))
     moved, schedule, missing = meeting_balls(balls, expert.racket.numpy(), expert.contacts)
+    outcome_task, meeting = task, {}
+    if args.meet_in == "physics":
+        # The simulated swing, with balls about where they will be (the head turns to watch them).
+        simulated = play(DemonstrationEnv(embedding, physics_task, expert.start, moved, schedule), expert).racket
+        moved, schedule, missing = meeting_balls(balls, simulated.numpy(), expert.contacts)
+        outcome_task, meeting = physics_task, {"racket_gap_at_contact_m": contact_gap(expert, simulated)}
     # Pass 1: where each met ball goes; pass 2: the same play, asked for exactly that.
-    first = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
+    first = play(DemonstrationEnv(embedding, outcome_task, expert.start, moved, schedule), expert)
     good = first.outcome["in"]
     schedule.target[good] = first.outcome["landing"][good]
     schedule.topspin[good] = first.outcome["topspin"][good]
-    played = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
+    played = play(DemonstrationEnv(embedding, outcome_task, expert.start, moved, schedule), expert)
     scheduled = schedule.frame < NEVER
     stats = {
         "clips": len(clips), "frames": int(expert.valid.sum()), "contacts": int(sum(len(c) for c in expert.contacts)),
         "balls_met": int(scheduled.sum()), "contacts_without_ball": missing, "replay_root_error_m": expert.root_error_m,
+        "meet_in": args.meet_in, **meeting,
         "expert_hit_rate": float(played.outcome["hit"][scheduled].mean()) if scheduled.any() else 0.0,
         "expert_in_rate": float(played.outcome["in"][scheduled].mean()) if scheduled.any() else 0.0,
     } | aim_stats
@@ -664,7 +688,6 @@ def run(args: PretrainArgs) -> dict:
                             "env": to_dict(net_task), "pretrained": "behaviour cloning of generated demonstrations"})
     losses = [clone(trainer, obs, actions, rets, held_out, args, args.epochs, torch.ones(len(obs), dtype=torch.bool))]
     generator = torch.Generator().manual_seed(args.seed)
-    physics_task = dataclasses.replace(task, world="physics", tracker=str(args.tracker))
     rounds = [(task, 0.5 ** (r + 1)) for r in range(args.dagger_rounds)]
     rounds += [(physics_task, 0.5 ** (r + 1)) for r in range(args.physics_dagger_rounds)]
     for r, (round_task, beta) in enumerate(rounds):

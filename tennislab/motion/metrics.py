@@ -46,6 +46,15 @@ def pelvis_run_terms(root_pos: np.ndarray, fps: float) -> tuple[np.ndarray, np.n
     return np.linalg.norm(velocity, axis=1), np.linalg.norm(np.diff(velocity, axis=0) * fps, axis=1)
 
 
+def joint_turn_rates(rotations: np.ndarray, fps: float) -> np.ndarray:
+    """(T-1, J-1) rad/s: the angle each joint's local rotation (T, J, 4), wxyz, turns through
+    between adjacent frames, times fps; the root (joint 0) is left out. Either sign of a
+    quaternion is the same rotation, so the angle is taken from |q_t . q_t+1|."""
+    q = np.asarray(rotations, dtype=np.float64)[:, 1:]
+    dot = np.abs((q[1:] * q[:-1]).sum(-1)) / (np.linalg.norm(q[1:], axis=-1) * np.linalg.norm(q[:-1], axis=-1))
+    return 2.0 * np.arccos(np.clip(dot, 0.0, 1.0)) * fps
+
+
 def sole_points(positions: Any, shape: BodyShape = BodyShape()) -> Any:
     """(..., T, 4, 3) sole points under the ankle and toe joints of 24-joint positions."""
     rest_height = rest_positions(shape)[list(FOOT_JOINTS), 2]

@@ -1,5 +1,6 @@
 """Dataset statistics: how much motion, of which kind, how clean (jitter, foot sliding) and how
-hard to run (pelvis speed and acceleration, which a simulated body has to follow).
+hard to run (pelvis speed and acceleration, and how fast the joints turn: a simulated body has
+to follow both).
 
 The quality figures pool every frame of every clip (a long clip weighs more than a short one)
 and skip the frames the clips mark invalid.
@@ -15,7 +16,8 @@ import numpy as np
 
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import shot_counts, style_code
-from tennislab.motion.metrics import foot_slide_terms, jitter_terms, masked, pelvis_run_terms, sole_points
+from tennislab.humanoid.skeleton import JOINT_NAMES
+from tennislab.motion.metrics import foot_slide_terms, jitter_terms, joint_turn_rates, masked, pelvis_run_terms, sole_points
 
 
 @dataclasses.dataclass
@@ -38,6 +40,12 @@ class MotionStats:
     pelvis_acceleration_p99_m_s2: float = float("nan")
     pelvis_acceleration_max_m_s2: float = float("nan")
     """horizontal pelvis acceleration over valid frame triples"""
+    joint_turn_p99_rad_s: float = float("nan")
+    joint_turn_max_rad_s: float = float("nan")
+    """how fast the joints' local rotations turn, over valid frame pairs and joints 1-23; the
+    fastest a human joint is measured to turn is ~42 rad/s (shoulder internal rotation in the
+    serve, Fleisig et al. 2003)"""
+    joint_turn_max_joint: str = ""
 
 
 def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
@@ -49,6 +57,7 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
     jitter_sum = jitter_count = slide_sum = contact_count = pair_count = 0.0
     speeds: list[np.ndarray] = []
     accelerations: list[np.ndarray] = []
+    turns: list[np.ndarray] = []
     for clip in clips:
         minutes = clip.duration_s / 60.0
         stats.clips += 1
@@ -74,6 +83,8 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
             speed, acceleration = pelvis_run_terms(clip.root_pos, clip.fps)
             speeds.append(speed[valid[1:] & valid[:-1]])
             accelerations.append(acceleration[valid[2:] & valid[1:-1] & valid[:-2]])
+        if clip.num_frames >= 2:
+            turns.append(joint_turn_rates(clip.rotations, clip.fps)[valid[1:] & valid[:-1]])
     stats.minutes_by_style = dict(sorted(by_style.items()))
     stats.minutes_by_source = dict(sorted(by_source.items()))
     stats.shots = dict(sorted(shots.items()))
@@ -89,6 +100,11 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
         if pooled.size:
             setattr(stats, p99, float(np.percentile(pooled, 99)))
             setattr(stats, top, float(pooled.max()))
+    pooled = np.concatenate(turns) if turns else np.zeros((0, len(JOINT_NAMES) - 1))
+    if pooled.size:
+        stats.joint_turn_p99_rad_s = float(np.percentile(pooled, 99))
+        stats.joint_turn_max_rad_s = float(pooled.max())
+        stats.joint_turn_max_joint = JOINT_NAMES[1 + int(np.argmax(pooled.max(0)))]
     return stats
 
 
@@ -107,4 +123,5 @@ def format_stats(stats: MotionStats) -> str:
         f"foot sliding {stats.foot_sliding_cm:.3f} cm ({100 * stats.foot_contact_share:.0f}% of sole points grounded)",
         f"pelvis run   speed p99 {stats.pelvis_speed_p99_m_s:.2f}, max {stats.pelvis_speed_max_m_s:.2f} m/s; "
         f"acceleration p99 {stats.pelvis_acceleration_p99_m_s2:.1f}, max {stats.pelvis_acceleration_max_m_s2:.1f} m/s^2",
+        f"joint turns  p99 {stats.joint_turn_p99_rad_s:.1f}, max {stats.joint_turn_max_rad_s:.1f} rad/s ({stats.joint_turn_max_joint or '-'})",
     ])

@@ -144,3 +144,17 @@ def test_physics_dagger_rounds_need_a_tracker(tmp_path):
 
     with pytest.raises(UserError, match="tracker"):
         run(PretrainArgs(out=tmp_path / "bc", physics_dagger_rounds=1, tracker=tmp_path / "missing.pt"))
+
+
+def test_balls_met_in_physics_are_hit_by_the_simulated_expert(tmp_path):
+    """The simulated racket is far from the kinematic one at contact; balls moved to meet the
+    simulated one are hit when the expert plays in the physics world."""
+    from tests.conftest import RH2_VAE
+
+    summary = run(PretrainArgs(out=tmp_path / "bc", style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=60, fit_iterations=2,
+                               epochs=1, dagger_rounds=0, physics_dagger_rounds=0, launch_pool=512, meet_in="physics",
+                               progress_bar=False))
+    demos = summary["demonstrations"]
+    assert demos["meet_in"] == "physics" and demos["balls_met"] >= 1, demos
+    assert demos["racket_gap_at_contact_m"] > 0.05, "the tracker does not reproduce the kinematic swing exactly"
+    assert demos["expert_hit_rate"] >= 0.8, demos

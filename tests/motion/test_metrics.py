@@ -53,3 +53,22 @@ def test_stats_skip_lost_frames_and_pool_clips():
     assert np.isfinite(stats.jitter_1e3_m_s3) and stats.jitter_1e3_m_s3 == pytest.approx(0.0, abs=1e-9)
     # glide slides 1 cm on 19 frame pairs, the still clip 0 cm on its 15 valid pairs
     assert stats.foot_sliding_cm == pytest.approx(19 / (19 + 15))
+
+
+def test_joint_turn_rates_measure_the_turn_whatever_the_quaternion_sign():
+    from tennislab.humanoid.skeleton import JOINT_INDEX
+    from tennislab.motion.clip import MotionClip
+    from tennislab.motion.metrics import joint_turn_rates
+    from tennislab.motion.stats import motion_stats
+
+    fps, rate = 30.0, 6.0  # rad/s about z
+    angle = rate * np.arange(10) / fps
+    rotations = np.tile([1.0, 0.0, 0.0, 0.0], (10, 24, 1))
+    elbow = JOINT_INDEX["R_Elbow"]
+    rotations[:, elbow] = np.c_[np.cos(angle / 2), np.zeros(10), np.zeros(10), np.sin(angle / 2)]
+    rotations[4, elbow] *= -1.0  # the same rotation
+    turns = joint_turn_rates(rotations, fps)
+    assert turns.shape == (9, 23)
+    assert np.allclose(turns[:, elbow - 1], rate) and np.allclose(np.delete(turns, elbow - 1, axis=1), 0.0, atol=1e-6)
+    stats = motion_stats([MotionClip(fps=fps, root_pos=np.zeros((10, 3)), rotations=rotations)])
+    assert stats.joint_turn_max_rad_s == pytest.approx(rate) and stats.joint_turn_max_joint == "R_Elbow"
