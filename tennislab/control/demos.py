@@ -45,6 +45,7 @@ from tennislab.errors import UserError
 from tennislab.humanoid.skeleton import joint_offsets
 from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
+from tennislab.motion.dataset import load_dataset
 from tennislab.motion.generator import generate_clips
 from tennislab.motion.generator.assemble import Swings
 from tennislab.physics.launcher import Launch, sample_launches
@@ -95,6 +96,10 @@ class PretrainArgs:
     """motion VAE (default: the style's shipped one)"""
     minutes: float = 30.0
     """generated rallies to demonstrate (serve points are left out: episodes start in a ready pose)"""
+    demonstrations: Optional[Path] = None
+    """a motion dataset of this style's return points to demonstrate instead of generating them,
+    e.g. the generated library corrected by the tracker (`tennislab imitate correct`) for an MVAE
+    trained on corrected motion; each clip is cut before its first invalid frame"""
     seed: int = 0
     swings: Swings = "keyed"
     """the generator's swings (tennislab.motion.generator.aim): use the ones the MVAE was trained on"""
@@ -610,12 +615,32 @@ class Demonstrations:
     balls: MeetingPool
 
 
-def demonstrations(embedding: MotionEmbedding, args: PretrainArgs) -> Demonstrations:
-    """The return points of `args.minutes` of generated rallies of `args.style` (seed `args.seed`)."""
-    clips = [c for c in generate_clips(args.style, args.minutes, args.seed, args.swings)
-             if "_return_" in c.meta["name"] and len(c.root_pos) >= 3]
+def return_points(args: PretrainArgs) -> list[MotionClip]:
+    """The clips to demonstrate: the return points (not serves: episodes start in a ready pose)
+    of `args.demonstrations`, or of `args.minutes` of generated rallies (seed `args.seed`)."""
+    if args.demonstrations is None:
+        source, where = generate_clips(args.style, args.minutes, args.seed, args.swings), "were generated: raise --minutes"
+    else:
+        dataset = load_dataset(args.demonstrations)
+        styles = {e.style for e in dataset.entries}
+        if styles != {args.style}:
+            raise UserError(f"{args.demonstrations} holds {', '.join(sorted(styles)) or 'no'} motion, not only {args.style}")
+        source, where = (valid_lead(c) for c in dataset.clips()), f"are in {args.demonstrations}"
+    clips = [c for c in source if "_return_" in c.meta.get("name", "") and len(c.root_pos) >= 3]
     if not clips:
-        raise UserError("no return points were generated: raise --minutes")
+        raise UserError(f"no return points {where}")
+    return clips
+
+
+def valid_lead(clip: MotionClip) -> MotionClip:
+    """The clip up to its first invalid frame (a corrected clip marks each fall and the motion before it)."""
+    invalid = np.flatnonzero(~clip.valid)
+    return clip.slice(0, int(invalid[0])) if len(invalid) else clip
+
+
+def demonstrations(embedding: MotionEmbedding, args: PretrainArgs) -> Demonstrations:
+    """The return points to demonstrate, replayed through the MVAE, and the launcher balls to meet them."""
+    clips = return_points(args)
     task = demonstration_task(args, len(clips))
     expert = expert_actions(embedding, task, clips, args.fit_iterations, args.fit_batch, args.progress_bar)
     flight = ball_flight(task.surface, task.physics_hz)
@@ -628,7 +653,7 @@ def demonstrations(embedding: MotionEmbedding, args: PretrainArgs) -> Demonstrat
 def run(args: PretrainArgs) -> dict:
     if (args.out / LATEST).exists():
         raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
-    if args.minutes <= 0 or args.episode_frames < 2 or args.epochs < 1 or args.fit_iterations < 1:
+    if (args.demonstrations is None and args.minutes <= 0) or args.episode_frames < 2 or args.epochs < 1 or args.fit_iterations < 1:
         raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
     if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0:
         raise UserError("dagger_rounds and physics_dagger_rounds must be zero or more")

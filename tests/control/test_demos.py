@@ -158,3 +158,26 @@ def test_balls_met_in_physics_are_hit_by_the_simulated_expert(tmp_path):
     assert demos["meet_in"] == "physics" and demos["balls_met"] >= 1, demos
     assert demos["racket_gap_at_contact_m"] > 0.05, "the tracker does not reproduce the kinematic swing exactly"
     assert demos["expert_hit_rate"] >= 0.8, demos
+
+
+def test_demonstrations_from_a_dataset_are_cut_before_their_first_invalid_frame(tmp_path):
+    import pytest
+
+    from tests.conftest import RH2_VAE
+
+    from tennislab.errors import UserError
+    from tennislab.motion.dataset import write_dataset
+    from tennislab.motion.generator import generate_clips
+
+    clips = [c for c in generate_clips("rh2", 0.6, 4) if "_return_" in c.meta["name"]]
+    clips[0].valid[40:] = False  # as `imitate correct` marks a fall
+    write_dataset(tmp_path / "demos", clips)
+    args = PretrainArgs(out=tmp_path / "bc", style="rh2", embedding=RH2_VAE, demonstrations=tmp_path / "demos", episode_frames=60,
+                        fit_iterations=1, epochs=1, dagger_rounds=0, launch_pool=256, progress_bar=False)
+    demos = run(args)["demonstrations"]
+    # a demonstration steps from its first frame through at most the task's 61 episode frames
+    expected = (40 - 2) + sum(min(c.num_frames - 2, 61) for c in clips[1:])
+    assert demos["clips"] == len(clips) and demos["frames"] == expected
+    write_dataset(tmp_path / "lefty", generate_clips("lh2", 0.2, 4))
+    with pytest.raises(UserError, match="holds lh2 motion, not only rh2"):
+        run(dataclasses.replace(args, demonstrations=tmp_path / "lefty", out=tmp_path / "other"))
