@@ -143,13 +143,14 @@ class PretrainArgs:
     Measured on rh1 (30 min): the demonstrations land 11 % in instead of 3 %, but the clone hits
     0.28 of the protocol's balls and lands 0.008 in, against 0.34 and 0.007 without: off by default"""
     restore_rules: RestoreRules = dataclasses.field(default_factory=RestoreRules)
-    meet_in: Literal["kinematic", "physics"] = "kinematic"
-    """which racket the demonstrated balls are moved to meet: the kinematic replay's, or the one
-    the physics world swings when the tracker follows that replay. Measured on 5 min of rh1, the
-    simulated head is 0.76 m (median) from the kinematic one at contact, and 0.56 m even at the
-    best time shift: balls met kinematically are missed in physics even when the expert plays, so
-    the physics DAgger rounds never see a hit. "physics" also plays the hindsight-target passes
-    there (needs --tracker)"""
+    meet_in: Literal["kinematic", "physics", "each"] = "kinematic"
+    """which racket the demonstrated balls are moved to meet: the kinematic replay's, the one the
+    physics world swings when the tracker follows that replay, or each world's own (the kinematic
+    rounds meet the kinematic racket, the physics rounds the simulated one, and the first cloning
+    learns from both worlds' plays). Measured on 5 min of rh1, the simulated head is 0.76 m
+    (median) from the kinematic one at contact, and 0.56 m even at the best time shift: balls met
+    kinematically are missed in physics even when the expert plays, so the physics DAgger rounds
+    never see a hit. "physics" plays the hindsight-target passes there (both need --tracker)"""
     torch_threads: int = 1
     ppo: PPOConfig = dataclasses.field(default_factory=lambda: PPOConfig(schedule="fixed", hidden_dims=(512, 256)))
     """the network of the PPO stages that fine-tune the result"""
@@ -520,6 +521,16 @@ def play(env: DemonstrationEnv, expert: Expert) -> Played:
                   outcome={"hit": hit, "in": landed_in & hit, "landing": landing, "topspin": topspin}, racket=torch.stack(racket, 1))
 
 
+def hindsight_play(embedding: MotionEmbedding, task: TaskConfig, expert: Expert, moved: Launch, schedule: BallSchedule) -> Played:
+    """The expert's play with hindsight targets: pass 1 finds where each met ball goes, pass 2
+    plays the same again, asked for exactly that (`schedule` keeps those targets)."""
+    first = play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
+    good = first.outcome["in"]
+    schedule.target[good] = first.outcome["landing"][good]
+    schedule.topspin[good] = first.outcome["topspin"][good]
+    return play(DemonstrationEnv(embedding, task, expert.start, moved, schedule), expert)
+
+
 def dagger_round(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig, expert: Expert, pool: Launch,
                  schedule: BallSchedule, beta: float, iterations: int, generator: torch.Generator,
                  progress: bool = False) -> tuple[Played, torch.Tensor, float]:
@@ -657,7 +668,7 @@ def run(args: PretrainArgs) -> dict:
         raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
     if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0:
         raise UserError("dagger_rounds and physics_dagger_rounds must be zero or more")
-    if (args.physics_dagger_rounds or args.meet_in == "physics") and not args.tracker.is_file():
+    if (args.physics_dagger_rounds or args.meet_in != "kinematic") and not args.tracker.is_file():
         raise UserError(f"the physics world needs a low-level tracker: {args.tracker} does not exist")
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
@@ -678,45 +689,51 @@ def run(args: PretrainArgs) -> dict:
         expert = aimed(embedding, task, expert, choice, window)
         aim_stats["aim"] = choice.stats()
     physics_task = dataclasses.replace(task, world="physics", tracker=str(args.tracker))
-    moved, schedule, missing = meeting_balls(balls, expert.racket.numpy(), expert.contacts)
-    outcome_task, meeting = task, {}
-    if args.meet_in == "physics":
+    tasks = {"kinematic": task, "physics": physics_task}
+    # Per world: the launcher balls moved to meet that world's racket, their schedule, contacts left without one.
+    plans = {"kinematic": meeting_balls(balls, expert.racket.numpy(), expert.contacts)}
+    meeting = {}
+    if args.meet_in != "kinematic":
         # The simulated swing, with balls about where they will be (the head turns to watch them).
-        simulated = play(DemonstrationEnv(embedding, physics_task, expert.start, moved, schedule), expert).racket
-        moved, schedule, missing = meeting_balls(balls, simulated.numpy(), expert.contacts)
-        outcome_task, meeting = physics_task, {"racket_gap_at_contact_m": contact_gap(expert, simulated)}
-    # Pass 1: where each met ball goes; pass 2: the same play, asked for exactly that.
-    first = play(DemonstrationEnv(embedding, outcome_task, expert.start, moved, schedule), expert)
-    good = first.outcome["in"]
-    schedule.target[good] = first.outcome["landing"][good]
-    schedule.topspin[good] = first.outcome["topspin"][good]
-    played = play(DemonstrationEnv(embedding, outcome_task, expert.start, moved, schedule), expert)
-    scheduled = schedule.frame < NEVER
+        simulated = play(DemonstrationEnv(embedding, physics_task, expert.start, *plans["kinematic"][:2]), expert).racket
+        plans["physics"] = meeting_balls(balls, simulated.numpy(), expert.contacts)
+        meeting = {"racket_gap_at_contact_m": contact_gap(expert, simulated)}
+    if args.meet_in == "physics":
+        plans["kinematic"] = plans["physics"]
+    played_in = ["kinematic", "physics"] if args.meet_in == "each" else ["physics" if args.meet_in == "physics" else "kinematic"]
     stats = {
         "clips": len(clips), "frames": int(expert.valid.sum()), "contacts": int(sum(len(c) for c in expert.contacts)),
-        "balls_met": int(scheduled.sum()), "contacts_without_ball": missing, "replay_root_error_m": expert.root_error_m,
-        "meet_in": args.meet_in, **meeting,
-        "expert_hit_rate": float(played.outcome["hit"][scheduled].mean()) if scheduled.any() else 0.0,
-        "expert_in_rate": float(played.outcome["in"][scheduled].mean()) if scheduled.any() else 0.0,
+        "replay_root_error_m": expert.root_error_m, "meet_in": args.meet_in, **meeting,
     } | aim_stats
-
     ppo = args.ppo
-    returns = discounted(played.reward, expert.valid, ppo.gamma)
     held = torch.as_tensor(np.random.default_rng(args.seed).random(len(clips)) < args.held_out_fraction)
     mask = expert.valid
-    obs, actions, rets = played.obs[mask], expert.actions[mask], returns[mask]
     held_rows = held[:, None].expand_as(mask)[mask]  # per labelled state: is its clip held out (every round alike)
-    held_out = held_rows
+    obs, actions, rets, held_out = [], [], [], []
+    for world in played_in:
+        moved, schedule, missing = plans[world]
+        played = hindsight_play(embedding, tasks[world], expert, moved, schedule)
+        scheduled = schedule.frame < NEVER
+        name = "" if world == "kinematic" else "physics_"
+        stats |= {f"{name}balls_met": int(scheduled.sum()), f"{name}contacts_without_ball": missing,
+                  f"expert_{name}hit_rate": float(played.outcome["hit"][scheduled].mean()) if scheduled.any() else 0.0,
+                  f"expert_{name}in_rate": float(played.outcome["in"][scheduled].mean()) if scheduled.any() else 0.0}
+        obs.append(played.obs[mask])
+        actions.append(expert.actions[mask])
+        rets.append(discounted(played.reward, expert.valid, ppo.gamma)[mask])
+        held_out.append(held_rows)
+    obs, actions, rets, held_out = torch.cat(obs), torch.cat(actions), torch.cat(rets), torch.cat(held_out)
     net_task = stage_task(3)
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out,
                       meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
                             "env": to_dict(net_task), "pretrained": "behaviour cloning of generated demonstrations"})
     losses = [clone(trainer, obs, actions, rets, held_out, args, args.epochs, torch.ones(len(obs), dtype=torch.bool))]
     generator = torch.Generator().manual_seed(args.seed)
-    rounds = [(task, 0.5 ** (r + 1)) for r in range(args.dagger_rounds)]
-    rounds += [(physics_task, 0.5 ** (r + 1)) for r in range(args.physics_dagger_rounds)]
-    for r, (round_task, beta) in enumerate(rounds):
-        seen, labels, hit_rate = dagger_round(trainer, embedding, round_task, expert, moved, schedule, beta, args.fit_iterations,
+    rounds = [("kinematic", 0.5 ** (r + 1)) for r in range(args.dagger_rounds)]
+    rounds += [("physics", 0.5 ** (r + 1)) for r in range(args.physics_dagger_rounds)]
+    for r, (world, beta) in enumerate(rounds):
+        moved, schedule, _ = plans.get(world, plans["kinematic"])
+        seen, labels, hit_rate = dagger_round(trainer, embedding, tasks[world], expert, moved, schedule, beta, args.fit_iterations,
                                               generator, args.progress_bar)
         obs = torch.cat([obs, seen.obs[mask]])
         actions = torch.cat([actions, labels[mask]])
@@ -725,10 +742,12 @@ def run(args: PretrainArgs) -> dict:
         new_rows[-int(mask.sum()):] = True
         held_out = torch.cat([held_out, held_rows])
         losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows)
-                      | {"round": r + 1, "world": round_task.world, "expert_share": beta, "played_hit_rate": hit_rate})
+                      | {"round": r + 1, "world": world, "expert_share": beta, "played_hit_rate": hit_rate})
+    moved, schedule, _ = plans["kinematic"]
     _, _, own_hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, 0.0, 1, generator)
     stats["cloned_policy_hit_rate"] = own_hit_rate
-    if args.physics_dagger_rounds:
+    if args.physics_dagger_rounds or args.meet_in != "kinematic":
+        moved, schedule, _ = plans.get("physics", plans["kinematic"])
         _, _, stats["cloned_policy_physics_hit_rate"] = dagger_round(trainer, embedding, physics_task, expert, moved, schedule, 0.0, 1, generator)
     args.out.mkdir(parents=True, exist_ok=True)
     trainer.progress.wall_s = time.perf_counter() - began
@@ -737,8 +756,10 @@ def run(args: PretrainArgs) -> dict:
     summary = {"demonstrations": stats, "clone": losses, "samples": int(len(obs)), "wall_s": round(time.perf_counter() - began, 1)}
     losses = losses[-1]
     write_json(args.out / "summary.json", summary)
-    print(f"{stats['clips']} demonstrations, {stats['frames']} frames, {stats['balls_met']} balls met of {stats['contacts']} contacts; "
-          f"expert hit {stats['expert_hit_rate']:.2f}, in {stats['expert_in_rate']:.2f}; cloned policy hit {own_hit_rate:.2f}, "
+    world = "" if played_in[0] == "kinematic" else "physics_"
+    print(f"{stats['clips']} demonstrations, {stats['frames']} frames, {stats[world + 'balls_met']} balls met of {stats['contacts']} contacts; "
+          f"expert hit {stats[f'expert_{world}hit_rate']:.2f}, in {stats[f'expert_{world}in_rate']:.2f} ({played_in[0]} world); "
+          f"cloned policy hit {own_hit_rate:.2f}, "
           f"held-out action MSE {losses['held_out_action_mse']:.3f}; wrote {args.out / LATEST}")
     return summary
 

@@ -153,11 +153,24 @@ def test_balls_met_in_physics_are_hit_by_the_simulated_expert(tmp_path):
 
     summary = run(PretrainArgs(out=tmp_path / "bc", style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=60, fit_iterations=2,
                                epochs=1, dagger_rounds=0, physics_dagger_rounds=0, launch_pool=512, meet_in="physics",
-                               progress_bar=False))
+                               held_out_fraction=0.0, progress_bar=False))
     demos = summary["demonstrations"]
-    assert demos["meet_in"] == "physics" and demos["balls_met"] >= 1, demos
+    assert demos["meet_in"] == "physics" and demos["physics_balls_met"] >= 1 and "expert_hit_rate" not in demos, demos
     assert demos["racket_gap_at_contact_m"] > 0.05, "the tracker does not reproduce the kinematic swing exactly"
-    assert demos["expert_hit_rate"] >= 0.8, demos
+    assert demos["expert_physics_hit_rate"] >= 0.8, demos
+    assert summary["clone"][0]["rows"] == demos["frames"], "the first cloning learns from the physics play alone"
+
+
+def test_each_world_meets_its_own_racket(tmp_path):
+    from tests.conftest import RH2_VAE
+
+    summary = run(PretrainArgs(out=tmp_path / "bc", style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=60, fit_iterations=2,
+                               epochs=1, dagger_rounds=1, physics_dagger_rounds=1, dagger_epochs=1, launch_pool=512, meet_in="each",
+                               held_out_fraction=0.0, progress_bar=False))
+    demos = summary["demonstrations"]
+    assert demos["expert_hit_rate"] >= 0.8 and demos["expert_physics_hit_rate"] >= 0.8, demos
+    assert summary["clone"][0]["rows"] == 2 * demos["frames"], "the first cloning learns from both worlds' plays"
+    assert [c["world"] for c in summary["clone"][1:]] == ["kinematic", "physics"]
 
 
 def test_demonstrations_from_a_dataset_are_cut_before_their_first_invalid_frame(tmp_path):
