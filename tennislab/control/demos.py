@@ -5,12 +5,15 @@ over MVAE latents pays only once a swing meets a ball, which random latents almo
 paper spent ~5e9 samples; we reach ~3e6 an hour). Our generated library knows, for every one of
 its shots, where and when the racket met the ball, so the policy can first copy it:
 
-1. expert actions: each generated rally is followed through the MVAE by the latents of
+1. expert actions: each generated rally (or each return point of a dataset, `--demonstrations`,
+   e.g. the library corrected by the tracker) is followed through the MVAE by the latents of
    `tennislab.embedding.inversion.fit_latents` (closed loop: each frame decoded from the previous
    decoded one), with the clip's own wrist and elbow angles as the three corrections;
 2. balls: for each of the player's groundstrokes, a ball of the launcher's own distribution,
    moved across the court (flight is the same everywhere on the court, bar the net, which it
-   must still clear) so that it meets the replayed racket head at the moment of contact;
+   must still clear) so that it meets the replayed racket head at the moment of contact: the
+   kinematic head, or the one the physics world swings when the tracker follows the replay
+   (`--meet-in physics` / `each`);
 3. hindsight targets: the demonstration is played once in the tennis environment to see where
    each returned ball lands and with which spin, then again with that landing as the asked target,
    so every observation agrees with what its action achieves;
@@ -726,7 +729,8 @@ def run(args: PretrainArgs) -> dict:
     net_task = stage_task(3)
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out,
                       meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
-                            "env": to_dict(net_task), "pretrained": "behaviour cloning of generated demonstrations"})
+                            "env": to_dict(net_task),
+                            "pretrained": f"behaviour cloning of {args.demonstrations or 'generated'} demonstrations, balls met in {args.meet_in}"})
     losses = [clone(trainer, obs, actions, rets, held_out, args, args.epochs, torch.ones(len(obs), dtype=torch.bool))]
     generator = torch.Generator().manual_seed(args.seed)
     rounds = [("kinematic", 0.5 ** (r + 1)) for r in range(args.dagger_rounds)]
