@@ -11,7 +11,8 @@ singles court (or never crosses the net), or after `max_shots` returns.
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+from pathlib import Path
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -20,6 +21,7 @@ from tqdm import tqdm
 from tennislab.control.balls import IDLE, INCOMING, BallRound, swept_heads
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
+from tennislab.control.physics import DEFAULT_TRACKER, SimulatedBody
 from tennislab.control.policy import Controller
 from tennislab.court.geometry import in_singles
 from tennislab.errors import UserError
@@ -60,8 +62,17 @@ class RallyConfig:
     first_launch_s: float = 0.5
     surface: str = "hard"
     seed: int = 0
+    world: Literal["kinematic", "physics"] = "kinematic"
+    """kinematic: each player is its target pose; physics: the low-level tracker follows each
+    player's target in MuJoCo and the simulated bodies play (as `tennislab eval --world physics`)"""
+    tracker: Path = DEFAULT_TRACKER
+    """the low-level policy of the physics world"""
 
     def __post_init__(self) -> None:
+        if self.world not in ("kinematic", "physics"):
+            raise UserError(f"world must be 'kinematic' or 'physics', got {self.world!r}")
+        if self.world == "physics" and not Path(self.tracker).is_file():
+            raise UserError(f"the physics world needs a low-level tracker: {self.tracker} does not exist")
         if self.rallies < 1 or self.points < 1 or self.max_shots < 1 or self.max_seconds <= 0:
             raise UserError("rallies, points, max_shots and max_seconds must be positive")
         if self.physics_hz % 30:
@@ -85,6 +96,9 @@ class Rally:
             start = c.embedding.start_poses[torch.randint(len(c.embedding.start_poses), (r,), generator=gen)].clone()
             ch.reset(torch.arange(r), start)
             self.players.append(ch)
+        self.bodies = [SimulatedBody(ch, Path(cfg.tracker)) for ch in self.players] if cfg.world == "physics" else []
+        self.played: list[CharacterFrame] = [b.frame for b in self.bodies] or [p.frame for p in self.players]
+        """what each player plays: its simulated body's frame in the physics world, else its character's"""
         self.substeps = cfg.physics_hz // round(self.fps)
         self.flight = ball_flight(cfg.surface, cfg.physics_hz)
         self.balls = BallRound(r, self.flight, self.players[0].humanoid.racket.contact_head(self.flight.params), near.task.rules)
@@ -101,7 +115,7 @@ class Rally:
         self.shots_played = np.zeros(r, int)
         self.over = np.zeros(r, bool)
         self.frame = 0
-        self.prev_racket = [p.frame.racket_centre.clone() for p in self.players]
+        self.prev_racket = [f.racket_centre.clone() for f in self.played]
         self.history: dict[str, list] = {"root": [], "rot": [], "phase": [], "ball": []}
 
     # -- targets and frames -----------------------------------------------------------------------
@@ -125,19 +139,20 @@ class Rally:
 
     def step(self) -> None:
         cfg = self.cfg
-        before = [p.frame for p in self.players]
+        before = list(self.played)
         in_play = self.balls.in_play
         forecast = self.forecast.positions[:, :: self.stride]
         for i, (player, controller) in enumerate(zip(self.players, self.controllers)):
             side = -1 if i == 0 else 1
             incoming = (self.balls.state == INCOMING) & (self.receiver == i) & ~self.over
-            obs = build_observation(player.frame, self.prev_racket[i], self.fps, to_player(forecast, side), incoming,
+            obs = build_observation(self.played[i], self.prev_racket[i], self.fps, to_player(forecast, side), incoming,
                                     to_player(self.balls.vel, side), self.target_own[i], self.topspin[i])
             actions = controller.act(obs)
             latent, corrections = actions[:, : controller.embedding.latent_dim], actions[:, controller.embedding.latent_dim :]
             gaze = torch.as_tensor(np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan), dtype=torch.float32)
-            self.prev_racket[i] = player.frame.racket_centre.clone()
-            player.step(latent, corrections, gaze)
+            self.prev_racket[i] = self.played[i].racket_centre.clone()
+            target = player.step(latent, corrections, gaze)
+            self.played[i] = self.bodies[i].step(target) if self.bodies else target
         self._fly(before)
         self.frame += 1
         self.balls.frame += 1
@@ -158,20 +173,20 @@ class Rally:
         self.balls.side[mask] = -1
         self._draw_targets(0, mask)
         rally = np.nonzero(mask)[0] * self.cfg.points + self.point[mask]
-        root = self.players[0].frame.root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].double().numpy()
+        root = self.played[0].root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].double().numpy()
         self.balls.launch(mask, self.feed.pos[rally], self.feed.vel[rally], self.feed.spin[rally], self.target_own[0, mask],
                           self.topspin[0, mask], root, rally, hitter=0)
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _fly(self, before: list[CharacterFrame]) -> None:
-        heads = [swept_heads(*self._court_frame(i, before[i]), *self._court_frame(i, player.frame), self.substeps)
-                 for i, player in enumerate(self.players)]
+        heads = [swept_heads(*self._court_frame(i, before[i]), *self._court_frame(i, frame), self.substeps)
+                 for i, frame in enumerate(self.played)]
         far = (self.receiver == 1)[:, None]
         centres = np.where(far, heads[1][0], heads[0][0])
         quats = np.where(far, heads[1][1], heads[0][1])
-        roots = [to_court(p.frame.root_pos.double().numpy(), side) for p, side in zip(self.players, (-1, 1))]
+        roots = [to_court(f.root_pos.double().numpy(), side) for f, side in zip(self.played, (-1, 1))]
         root_xy = np.where(far, roots[1], roots[0])[:, :2]
-        strokes = [stroke_side(p.frame, p.humanoid.handedness) for p in self.players]
+        strokes = [stroke_side(f, p.humanoid.handedness) for f, p in zip(self.played, self.players)]
         stroke = np.where(far[:, 0], strokes[1], strokes[0])
         hit_any = self.balls.fly_frame(centres, quats, 1.0 / (self.fps * self.substeps), root_xy, stroke)
         hit_any &= ~self.over
@@ -188,7 +203,7 @@ class Rally:
                 self._draw_targets(player, rows)
         target_court = np.where((new == 1)[:, None], self.target_own[1] * HALF_TURN[:2], self.target_own[0])
         topspin = np.where(new == 1, self.topspin[1], self.topspin[0])
-        roots = [to_court(p.frame.root_pos.double().numpy(), side) for p, side in zip(self.players, (-1, 1))]
+        roots = [to_court(f.root_pos.double().numpy(), side) for f, side in zip(self.played, (-1, 1))]
         root_xy = np.where((new == 1)[:, None], roots[1], roots[0])[:, :2]
         self.balls.handoff(mask, target_court[mask], topspin[mask], root_xy[mask], new[mask])
         self.receiver[mask] = new[mask]
@@ -206,8 +221,7 @@ class Rally:
     def _record(self) -> None:
         h = self.history
         roots, rots = [], []
-        for player, side in zip(self.players, (-1, 1)):
-            f = player.frame
+        for f, side in zip(self.played, (-1, 1)):
             roots.append(to_court(f.root_pos.numpy(), side))
             rot = f.rotations.numpy().copy()
             if side > 0:
@@ -215,7 +229,7 @@ class Rally:
             rots.append(rot)
         h["root"].append(np.stack(roots))
         h["rot"].append(np.stack(rots))
-        h["phase"].append(np.stack([p.frame.phase.numpy() for p in self.players]))
+        h["phase"].append(np.stack([f.phase.numpy() for f in self.played]))
         h["ball"].append(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan))
 
     # -- whole rallies ----------------------------------------------------------------------------

@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
+from typing import Literal
 
 import numpy as np
 import torch
@@ -45,6 +46,11 @@ class RallyArgs:
     height: int = 360
     video: bool = True
     torch_threads: int = 1
+    world: Literal["kinematic", "physics"] = "kinematic"
+    """kinematic: each player is its MVAE pose; physics: the low-level tracker follows each pose in
+    MuJoCo and the simulated bodies play"""
+    tracker: Path = Path("models/imitation/policy.pt")
+    """the low-level policy of the physics world"""
 
 
 def _controller(name: str) -> Controller:
@@ -64,7 +70,7 @@ def run(args: RallyArgs) -> dict:
     started = time.perf_counter()
     near, far = _controller(args.near), _controller(args.far)
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
-                                         surface=args.surface, seed=args.seed))
+                                         surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker))
     shots = rally.play()
     court = busiest_court(shots, args.courts, args.points)
     record = rally.record(court, shots)

@@ -79,3 +79,22 @@ def test_the_busiest_court_is_the_one_with_the_most_hits_then_shots():
     assert busiest_court(shots, 3, 2) == 1  # courts 1 and 2 both hit once; court 1 comes first
     shots.columns["hit"][:] = False
     assert busiest_court(shots, 3, 2) == 0
+
+
+def test_physics_rallies_play_the_simulated_bodies(tiny_checkpoint, tmp_path):
+    import pytest
+
+    from tennislab.errors import UserError
+
+    c = Controller.load(tiny_checkpoint)
+    rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=2.0, world="physics"))
+    rally.play(progress=False)
+    for body, character, played in zip(rally.bodies, rally.players, rally.played):
+        assert played is body.frame
+        assert torch.isfinite(played.positions).all()
+        gap = (played.positions - character.frame.positions).norm(dim=-1).mean()
+        assert 0.0 < gap < 0.5, "the tracker follows its character, not exactly"
+    record = rally.record(0, rally.balls.take_finished())
+    assert np.allclose(record.root_pos[0, -1], rally.played[0].root_pos[0].numpy(), atol=1e-5), "the record shows the body"
+    with pytest.raises(UserError, match="tracker"):
+        RallyConfig(world="physics", tracker=tmp_path / "missing.pt")
