@@ -39,6 +39,7 @@ from tennislab.control.aiming import AimChoice, AimRules, offset_actions, playab
 from tennislab.control.balls import BallRound, swept_heads
 from tennislab.control.character import KinematicCharacter
 from tennislab.control.env import TaskConfig, TennisEnv, launch_tracks, stage_task
+from tennislab.control.physics import require_tracker
 from tennislab.control.train import embedding_path
 from tennislab.court.geometry import net_height
 from tennislab.embedding.features import pose_features
@@ -671,8 +672,8 @@ def run(args: PretrainArgs) -> dict:
         raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
     if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0:
         raise UserError("dagger_rounds and physics_dagger_rounds must be zero or more")
-    if (args.physics_dagger_rounds or args.meet_in != "kinematic") and not args.tracker.is_file():
-        raise UserError(f"the physics world needs a low-level tracker: {args.tracker} does not exist")
+    if args.physics_dagger_rounds or args.meet_in != "kinematic":
+        require_tracker(args.tracker)
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
     embedding_file = args.embedding or embedding_path(args.style)

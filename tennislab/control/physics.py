@@ -19,12 +19,19 @@ import torch
 
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.embedding.features import ROOT_VEL
+from tennislab.errors import UserError
 from tennislab.imitation.tracker import LowLevelTracker
 from tennislab.kinematics.fk import joint_angles_to_rotations, rotations_to_joint_angles
 from tennislab.sim.core import SimConfig
 from tennislab.sim.world import make_sim
 
 DEFAULT_TRACKER = Path("models/imitation/policy.pt")
+
+
+def require_tracker(path: Path) -> None:
+    """Fail early, before any costly set-up, when the physics world's low-level policy is missing."""
+    if not Path(path).is_file():
+        raise UserError(f"the physics world needs a low-level tracker: {path} does not exist")
 
 
 class SimulatedBody:

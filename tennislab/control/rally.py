@@ -21,7 +21,7 @@ from tqdm import tqdm
 from tennislab.control.balls import IDLE, INCOMING, BallRound, swept_heads
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
-from tennislab.control.physics import DEFAULT_TRACKER, SimulatedBody
+from tennislab.control.physics import DEFAULT_TRACKER, SimulatedBody, require_tracker
 from tennislab.control.policy import Controller
 from tennislab.court.geometry import in_singles
 from tennislab.errors import UserError
@@ -71,8 +71,8 @@ class RallyConfig:
     def __post_init__(self) -> None:
         if self.world not in ("kinematic", "physics"):
             raise UserError(f"world must be 'kinematic' or 'physics', got {self.world!r}")
-        if self.world == "physics" and not Path(self.tracker).is_file():
-            raise UserError(f"the physics world needs a low-level tracker: {self.tracker} does not exist")
+        if self.world == "physics":
+            require_tracker(self.tracker)
         if self.rallies < 1 or self.points < 1 or self.max_shots < 1 or self.max_seconds <= 0:
             raise UserError("rallies, points, max_shots and max_seconds must be positive")
         if self.physics_hz % 30:

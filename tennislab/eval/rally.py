@@ -18,6 +18,7 @@ import numpy as np
 import torch
 
 from tennislab.config import write_resolved_config
+from tennislab.control.physics import DEFAULT_TRACKER
 from tennislab.control.policy import Controller, shipped_policy
 from tennislab.control.rally import Rally, RallyConfig
 from tennislab.errors import UserError
@@ -49,7 +50,7 @@ class RallyArgs:
     world: Literal["kinematic", "physics"] = "kinematic"
     """kinematic: each player is its MVAE pose; physics: the low-level tracker follows each pose in
     MuJoCo and the simulated bodies play"""
-    tracker: Path = Path("models/imitation/policy.pt")
+    tracker: Path = DEFAULT_TRACKER
     """the low-level policy of the physics world"""
 
 

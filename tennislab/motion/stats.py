@@ -14,9 +14,9 @@ from typing import Iterable
 
 import numpy as np
 
+from tennislab.humanoid.skeleton import JOINT_NAMES
 from tennislab.motion.clip import MotionClip
 from tennislab.motion.dataset import shot_counts, style_code
-from tennislab.humanoid.skeleton import JOINT_NAMES
 from tennislab.motion.metrics import foot_slide_terms, jitter_terms, joint_turn_rates, masked, pelvis_run_terms, sole_points
 
 
@@ -79,12 +79,11 @@ def motion_stats(clips: Iterable[MotionClip]) -> MotionStats:
             slide_sum += float(masked(displacement, contact).sum())
             contact_count += float(contact.sum())
             pair_count += float(((valid[1:] & valid[:-1]).sum()) * contact.shape[1])
+            turns.append(joint_turn_rates(clip.rotations, clip.fps)[valid[1:] & valid[:-1]])
         if clip.num_frames >= 3:
             speed, acceleration = pelvis_run_terms(clip.root_pos, clip.fps)
             speeds.append(speed[valid[1:] & valid[:-1]])
             accelerations.append(acceleration[valid[2:] & valid[1:-1] & valid[:-2]])
-        if clip.num_frames >= 2:
-            turns.append(joint_turn_rates(clip.rotations, clip.fps)[valid[1:] & valid[:-1]])
     stats.minutes_by_style = dict(sorted(by_style.items()))
     stats.minutes_by_source = dict(sorted(by_source.items()))
     stats.shots = dict(sorted(shots.items()))
