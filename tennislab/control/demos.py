@@ -728,7 +728,7 @@ def run(args: PretrainArgs) -> dict:
         held_out.append(held_rows)
     obs, actions, rets, held_out = torch.cat(obs), torch.cat(actions), torch.cat(rets), torch.cat(held_out)
     net_task = stage_task(3)
-    trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out,
+    trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out, seed=args.seed,
                       meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
                             "env": to_dict(net_task),
                             "pretrained": f"behaviour cloning of {args.demonstrations or 'generated'} demonstrations, balls met in {args.meet_in}"})

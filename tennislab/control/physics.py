@@ -38,8 +38,14 @@ class SimulatedBody:
     """N simulated copies of a character's body, each following its kinematic target."""
 
     def __init__(self, character: KinematicCharacter, tracker: Path = DEFAULT_TRACKER, physics_hz: int = 120,
-                 nthread: int | None = None) -> None:
+                 nthread: int | None = None, fall_distance_m: float | None = None) -> None:
+        """`fall_distance_m`: a body whose joints are on average farther than this from its target's
+        has fallen (or been left behind) and starts again on its target, counted in `falls`; None
+        leaves fallen bodies where they lie (the evaluation protocol, which scores what happens)."""
+        if fall_distance_m is not None and fall_distance_m <= 0:
+            raise UserError(f"the fall distance must be positive, got {fall_distance_m}")
         self.character = character
+        self.fall_distance_m = fall_distance_m
         humanoid = character.humanoid
         self.sim, (self.layout,) = make_sim([humanoid], SimConfig(num_worlds=character.num, physics_hz=physics_hz,
                                                                    control_hz=round(character.fps), nthread=nthread))
@@ -48,6 +54,8 @@ class SimulatedBody:
         self.frame: CharacterFrame | None = None
         self.unstable = 0
         """worlds the simulation guard had to reset (NaN or runaway velocities)"""
+        self.falls = 0
+        """bodies put back on their target after falling past `fall_distance_m`"""
         self.reset(np.ones(character.num, bool))
 
     def _qpos(self, root: torch.Tensor, rotations: torch.Tensor) -> np.ndarray:
@@ -93,7 +101,12 @@ class SimulatedBody:
         self.frame = self.character.body_frame(root, rotations, target.phase, self.frame)
         # NaN guard: a body whose state or features stopped being finite starts again on its target.
         broken = unreadable | ~torch.isfinite(self.frame.features).all(1).numpy()
+        self.unstable += int(broken.sum())
+        if self.fall_distance_m is not None:
+            fallen = (self.frame.positions - target.positions).norm(dim=-1).mean(-1).numpy() > self.fall_distance_m
+            fallen &= ~broken
+            self.falls += int(fallen.sum())
+            broken |= fallen
         if broken.any():
-            self.unstable += int(broken.sum())
             self.reset(broken)
         return self.frame

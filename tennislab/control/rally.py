@@ -67,6 +67,9 @@ class RallyConfig:
     player's target in MuJoCo and the simulated bodies play (as `tennislab eval --world physics`)"""
     tracker: Path = DEFAULT_TRACKER
     """the low-level policy of the physics world"""
+    fall_distance_m: float = 0.5
+    """physics world: a simulated player whose joints are on average farther than this from its
+    target pose has fallen, and gets up on its target (counted in the summary's `falls`)"""
 
     def __post_init__(self) -> None:
         if self.world not in ("kinematic", "physics"):
@@ -77,6 +80,8 @@ class RallyConfig:
             raise UserError("rallies, points, max_shots and max_seconds must be positive")
         if self.physics_hz % 30:
             raise UserError(f"physics_hz must be a multiple of 30, got {self.physics_hz}")
+        if self.fall_distance_m <= 0:
+            raise UserError(f"fall_distance_m must be positive, got {self.fall_distance_m}")
 
 
 class Rally:
@@ -96,7 +101,8 @@ class Rally:
             start = c.embedding.start_poses[torch.randint(len(c.embedding.start_poses), (r,), generator=gen)].clone()
             ch.reset(torch.arange(r), start)
             self.players.append(ch)
-        self.bodies = [SimulatedBody(ch, Path(cfg.tracker)) for ch in self.players] if cfg.world == "physics" else []
+        self.bodies = ([SimulatedBody(ch, Path(cfg.tracker), fall_distance_m=cfg.fall_distance_m) for ch in self.players]
+                       if cfg.world == "physics" else [])
         self.played: list[CharacterFrame] = [b.frame for b in self.bodies] or [p.frame for p in self.players]
         """what each player plays: its simulated body's frame in the physics world, else its character's"""
         self.substeps = cfg.physics_hz // round(self.fps)

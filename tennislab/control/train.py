@@ -95,7 +95,7 @@ def run(args: TrainArgs) -> dict:
         "task": "tennis", "stage": args.stage, "style": embedding.style,
         "embedding": str(args.embedding or embedding_path(args.style)), "env": to_dict(task_cfg),
     }
-    trainer = Trainer(env, ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints)
+    trainer = Trainer(env, ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints, seed=args.seed)
     if args.resume:
         trainer.load(args.out / LATEST)
     elif args.init_from is not None:

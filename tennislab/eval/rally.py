@@ -52,6 +52,9 @@ class RallyArgs:
     MuJoCo and the simulated bodies play"""
     tracker: Path = DEFAULT_TRACKER
     """the low-level policy of the physics world"""
+    fall_distance_m: float = 0.5
+    """physics world: a simulated player farther than this (mean over joints) from its pose has
+    fallen and gets up on it; the summary counts these falls"""
 
 
 def _controller(name: str) -> Controller:
@@ -71,11 +74,14 @@ def run(args: RallyArgs) -> dict:
     started = time.perf_counter()
     near, far = _controller(args.near), _controller(args.far)
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
-                                         surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker))
+                                         surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,
+                                         fall_distance_m=args.fall_distance_m))
     shots = rally.play()
     court = busiest_court(shots, args.courts, args.points)
     record = rally.record(court, shots)
-    summary = {"near": near.style, "far": far.style, "rallies": summarize_rallies(shots)}
+    summary = {"near": near.style, "far": far.style, "world": args.world, "rallies": summarize_rallies(shots)}
+    if rally.bodies:
+        summary["falls"] = {"near": rally.bodies[0].falls, "far": rally.bodies[1].falls}
     args.out.mkdir(parents=True, exist_ok=True)
     record.save(args.out / "rally.npz")
     save_shots(shots, args.out / "shots.npz")
@@ -110,6 +116,8 @@ def _describe(summary: dict, first: "object", out: Path) -> str:
         if key in r.get("length", {}):
             lines.append(f"  rally length {key}: {r['length'][key]}")
     hits = int(first["hit"].sum())
+    if "falls" in summary:
+        lines.append(f"  falls (got up on their pose): near {summary['falls']['near']}, far {summary['falls']['far']}")
     lines.append(f"  rendered court {summary['rendered_court']}: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
     lines.append(f"  wrote {out}/ in {summary['wall_s']} s")
     return "\n".join(lines)

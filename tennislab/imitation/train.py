@@ -125,7 +125,7 @@ def run(args: TrainArgs) -> dict:
         "env": to_dict(args.env),
         "humanoid": {"shape": dataclasses.asdict(humanoid.shape), "handedness": humanoid.handedness, "backhand": humanoid.backhand},
     }
-    trainer = Trainer(env, args.ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints)
+    trainer = Trainer(env, args.ppo, args.out, meta=meta, keep_checkpoints=args.keep_checkpoints, seed=args.env.seed)
     if args.resume:
         trainer.load(args.out / LATEST)
     elif args.init_from is not None:

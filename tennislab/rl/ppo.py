@@ -118,8 +118,10 @@ class Trainer:
 
     def __init__(
         self, env: RslVecEnv, cfg: PPOConfig, run_dir: Path, meta: dict[str, Any] | None = None,
-        keep_checkpoints: int = KEEP_CHECKPOINTS,
+        keep_checkpoints: int = KEEP_CHECKPOINTS, seed: int = 0,
     ) -> None:
+        """`seed` seeds torch's global generator, which draws the networks' first weights and every
+        sampled action: a run is the same run again with the same seed (a resumed run is not)."""
         if keep_checkpoints < 0:
             raise UserError("keep_checkpoints must be 0 (keep all) or positive")
         self.env = env
@@ -129,6 +131,7 @@ class Trainer:
         self.meta = dict(meta or {})
         """saved with every checkpoint (task config, data, stage...)"""
         self.rsl_cfg = rsl_train_cfg(cfg)
+        torch.manual_seed(seed)
         with contextlib.redirect_stdout(io.StringIO()):  # rsl-rl prints both networks
             self.alg: PPO = PPO.construct_algorithm(env.get_observations(), env, self.rsl_cfg, "cpu")
         output = [m for m in self.alg.actor.mlp if isinstance(m, torch.nn.Linear)][-1]

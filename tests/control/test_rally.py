@@ -42,6 +42,21 @@ def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
     assert main(["rally", "--near", "nobody"]) == 2
 
 
+def test_a_physics_rally_counts_its_falls_in_the_summary(tiny_checkpoint, tmp_path, capsys):
+    import json
+
+    out = tmp_path / "physics"
+    args = ["rally", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--courts", "2", "--points", "1",
+            "--max-seconds", "1", "--world", "physics", "--no-video", "--out", str(out)]
+    assert main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["world"] == "physics" and set(summary["falls"]) == {"near", "far"}
+    assert all(isinstance(n, int) and n >= 0 for n in summary["falls"].values())
+    assert "falls" in capsys.readouterr().out
+    assert main(args[:-2] + ["--fall-distance-m", "0", "--out", str(tmp_path / "bad")]) == 2
+    assert not (tmp_path / "bad").exists()
+
+
 def test_a_return_is_handed_to_the_other_player_with_a_target_in_the_hitters_opponent_half(tiny_checkpoint):
     c = Controller.load(tiny_checkpoint)
     rally = Rally(c, c, RallyConfig(rallies=1, max_seconds=6.0))
