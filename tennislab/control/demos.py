@@ -18,14 +18,19 @@ its shots, where and when the racket met the ball, so the policy can first copy 
    each returned ball lands and with which spin, then again with that landing as the asked target,
    so every observation agrees with what its action achieves;
 4. behaviour cloning: the actor regresses the expert's actions (observation normalisation fitted to
-   the demonstrations) and the critic their discounted returns. The result is an ordinary PPO
-   checkpoint (`latest.pt`) that `tennislab control train --init-from` fine-tunes and
+   the demonstrations) and the critic their discounted returns (then DAgger rounds, below);
+5. own-play rounds (`--self-rounds`): the cloned policy plays launcher balls, misses most, and
+   its own swings become demonstrations: each is met by a ball moved to where its racket was
+   (2.) with a hindsight target (3.), and the policy clones itself on them. The demonstrations'
+   balls are only those some library swing met; these are the ones its own play comes to. The
+   result is an ordinary PPO checkpoint (`latest.pt`) that `tennislab control train --init-from` fine-tunes and
    `tennislab eval` measures.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from pathlib import Path
 from typing import Literal, Optional
@@ -124,6 +129,13 @@ class PretrainArgs:
     `tennislab eval --world physics` plays it. A clone of kinematic-world states alone meets
     simulated ones it never saw (velocities of a body lagging its target) and answers them with
     latents far outside the MVAE's prior; these rounds label those states too"""
+    self_rounds: int = 0
+    """own-play rounds after DAgger: the policy plays `self_episodes` episodes of launcher balls
+    in `self_world`, every swing (its motion phase passing pi) gets a ball moved to meet its racket
+    and a hindsight target, and the policy is cloned on its own actions there, with everything
+    before (`before_self.pt` keeps the policy as it was)"""
+    self_episodes: int = 128
+    self_world: Literal["kinematic", "physics"] = "physics"
     tracker: Path = Path("models/imitation/policy.pt")
     """the low-level policy of the physics rounds"""
     batch_size: int = 512
@@ -570,6 +582,35 @@ def contact_gap(expert: Expert, racket: torch.Tensor) -> float:
     return float(np.median(gaps)) if gaps else float("nan")
 
 
+def own_play(trainer: Trainer, embedding: MotionEmbedding, task: TaskConfig, episodes: int, steps: int, launch_pool: int,
+             seed: int, progress: bool = False) -> tuple[Expert, float]:
+    """The actor's play of `episodes` episodes of `steps` frames against launcher balls (the
+    task's world, starts and ball distribution), as demonstrations whose contacts are the frames
+    where the motion phase passes pi (a swing, whether it met the ball or not); and its hit rate."""
+    env = TennisEnv(embedding, dataclasses.replace(task, num_envs=episodes, episode_frames=steps + 1, launch_pool=launch_pool,
+                                                   seed=seed, max_balls=None, serve_fraction=0.0))
+    actor = trainer.alg.actor
+    actor.eval()
+    obs = env.observe()
+    kin = [env.character.frame]
+    racket, actions = [env.player_frame.racket_centre.clone()], []
+    for _ in tqdm(range(steps), desc="own play", unit="frame", disable=not progress):
+        with torch.no_grad():
+            action = actor(policy_observation(obs))
+        obs, *_ = env.step(action)
+        actions.append(action)
+        kin.append(env.character.frame)
+        racket.append(env.player_frame.racket_centre.clone())
+    phase = torch.stack([f.phase for f in kin], 1)
+    passed = (phase[:, :-1] < math.pi) & (phase[:, 1:] >= math.pi) & (phase[:, 1:] - phase[:, :-1] < math.pi)
+    contacts = [[k for k in (torch.nonzero(row)[:, 0] + 1).tolist() if 2 <= k < steps] for row in passed]
+    shots = env.balls.take_finished()
+    own = Expert(start=kin[0].features.clone(), target=torch.stack([f.features for f in kin], 1), actions=torch.stack(actions, 1),
+                 valid=torch.ones(episodes, steps, dtype=torch.bool), racket=torch.stack(racket, 1), contacts=contacts,
+                 root_error_m=0.0, root=torch.stack([f.root_pos for f in kin], 1), rotations=torch.stack([f.rotations for f in kin], 1))
+    return own, float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
+
+
 def discounted(reward: torch.Tensor, valid: torch.Tensor, gamma: float) -> torch.Tensor:
     """(B, T) returns of each step to the end of its demonstration."""
     out = torch.zeros_like(reward)
@@ -670,9 +711,9 @@ def run(args: PretrainArgs) -> dict:
         raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
     if (args.demonstrations is None and args.minutes <= 0) or args.episode_frames < 2 or args.epochs < 1 or args.fit_iterations < 1:
         raise UserError("minutes, episode_frames, epochs and fit_iterations must be positive")
-    if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0:
-        raise UserError("dagger_rounds and physics_dagger_rounds must be zero or more")
-    if args.physics_dagger_rounds or args.meet_in != "kinematic":
+    if args.dagger_rounds < 0 or args.physics_dagger_rounds < 0 or args.self_rounds < 0 or args.self_episodes < 1:
+        raise UserError("dagger_rounds, physics_dagger_rounds and self_rounds must be zero or more, self_episodes positive")
+    if args.physics_dagger_rounds or args.meet_in != "kinematic" or (args.self_rounds and args.self_world == "physics"):
         require_tracker(args.tracker)
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
@@ -748,6 +789,32 @@ def run(args: PretrainArgs) -> dict:
         held_out = torch.cat([held_out, held_rows])
         losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows)
                       | {"round": r + 1, "world": world, "expert_share": beta, "played_hit_rate": hit_rate})
+    if args.self_rounds:
+        args.out.mkdir(parents=True, exist_ok=True)
+        trainer.save(args.out / "before_self.pt")
+    rng = np.random.default_rng(args.seed + 1)
+    for r in range(args.self_rounds):
+        world = args.self_world
+        own, launcher_hit_rate = own_play(trainer, embedding, tasks[world], args.self_episodes, expert.actions.shape[1],
+                                          args.launch_pool, args.seed + 1000 * (r + 1), args.progress_bar)
+        moved, schedule, missing = meeting_balls(balls, own.racket.numpy(), own.contacts)
+        round_stats = {"round": len(rounds) + r + 1, "world": world, "own_play": True, "launcher_hit_rate": launcher_hit_rate,
+                       "swings": int(sum(len(c) for c in own.contacts)), "swings_without_ball": missing,
+                       "own_frames": own.valid.numel()}
+        scheduled = schedule.frame < NEVER
+        if not scheduled.any():
+            losses.append(round_stats | {"rows": int((~held_out).sum()), "cloned": False})
+            continue
+        played = hindsight_play(embedding, dataclasses.replace(tasks[world], num_envs=args.self_episodes), own, moved, schedule)
+        obs = torch.cat([obs, played.obs.flatten(0, 1)])
+        actions = torch.cat([actions, own.actions.flatten(0, 1)])
+        rets = torch.cat([rets, discounted(played.reward, own.valid, ppo.gamma).flatten()])
+        new_rows = torch.zeros(len(obs), dtype=torch.bool)
+        new_rows[-own.valid.numel():] = True
+        held = torch.as_tensor(rng.random(len(own.start)) < args.held_out_fraction)
+        held_out = torch.cat([held_out, held[:, None].expand_as(own.valid).flatten()])
+        losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows) | round_stats
+                      | {"cloned": True, "relabelled_hit_rate": float(played.outcome["hit"][scheduled].mean())})
     moved, schedule, _ = plans["kinematic"]
     _, _, own_hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, 0.0, 1, generator)
     stats["cloned_policy_hit_rate"] = own_hit_rate
@@ -759,7 +826,7 @@ def run(args: PretrainArgs) -> dict:
     trainer.save(args.out / LATEST)
     write_resolved_config(args, args.out)
     summary = {"demonstrations": stats, "clone": losses, "samples": int(len(obs)), "wall_s": round(time.perf_counter() - began, 1)}
-    losses = losses[-1]
+    losses = [c for c in losses if "held_out_action_mse" in c][-1]
     write_json(args.out / "summary.json", summary)
     world = "" if played_in[0] == "kinematic" else "physics_"
     print(f"{stats['clips']} demonstrations, {stats['frames']} frames, {stats[world + 'balls_met']} balls met of {stats['contacts']} contacts; "

@@ -194,3 +194,21 @@ def test_demonstrations_from_a_dataset_are_cut_before_their_first_invalid_frame(
     write_dataset(tmp_path / "lefty", generate_clips("lh2", 0.2, 4))
     with pytest.raises(UserError, match="holds lh2 motion, not only rh2"):
         run(dataclasses.replace(args, demonstrations=tmp_path / "lefty", out=tmp_path / "other"))
+
+
+def test_own_play_rounds_clone_the_policy_on_its_own_swings_met_by_moved_balls(tmp_path):
+    from tests.conftest import RH2_VAE
+
+    out = tmp_path / "bc"
+    # cloned well enough (40 epochs on 1 minute) that its own swings come down to where balls fly
+    summary = run(PretrainArgs(out=out, style="rh2", embedding=RH2_VAE, minutes=1.0, episode_frames=120, fit_iterations=2,
+                               epochs=40, dagger_rounds=0, dagger_epochs=1, launch_pool=512, self_rounds=1, self_episodes=8,
+                               self_world="kinematic", held_out_fraction=0.0, progress_bar=False))
+    own = summary["clone"][-1]
+    assert own["own_play"] and own["cloned"] and own["world"] == "kinematic" and own["round"] == 1
+    assert own["own_frames"] >= 8 * 120 and own["own_frames"] % 8 == 0, "8 episodes as long as a demonstration"
+    assert own["rows"] == summary["clone"][0]["rows"] + own["own_frames"], "every frame of the own play is labelled with its own action"
+    assert own["swings"] >= 8 and own["swings_without_ball"] < own["swings"], own
+    assert own["relabelled_hit_rate"] >= 0.8, "a ball moved to meet the policy's own swing is hit when the swing is replayed"
+    assert 0.0 <= own["launcher_hit_rate"] <= 1.0
+    assert (out / "before_self.pt").is_file() and (out / "latest.pt").is_file()
