@@ -11,8 +11,10 @@ from __future__ import annotations
 import base64
 import itertools
 import json
+import os
 import re
 import shutil
+import signal
 import subprocess
 import tempfile
 import threading
@@ -69,11 +71,12 @@ def screenshot(url: str, out: str | Path, width: int = 1280, height: int = 720, 
     if chromium is None:
         raise UserError("screenshots need chromium (Debian: apt-get install chromium; scripts/setup.sh does)")
     out = Path(out)
-    with tempfile.TemporaryDirectory(prefix="tennislab-chromium-") as profile:
+    # A throwaway profile: chromium's helper processes may still be writing to it as it goes.
+    with tempfile.TemporaryDirectory(prefix="tennislab-chromium-", ignore_cleanup_errors=True) as profile:
         proc = subprocess.Popen(
             [chromium, *CHROMIUM_FLAGS, f"--window-size={width},{height}", "--remote-debugging-port=0",
              f"--user-data-dir={profile}", url],
-            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, start_new_session=True,
         )
         try:
             port = _devtools_port(proc, time.monotonic() + timeout_s)
@@ -94,15 +97,23 @@ def screenshot(url: str, out: str | Path, width: int = 1280, height: int = 720, 
             finally:
                 page.close()
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            _end_session(proc)
     with atomic_path(out) as tmp:
         Path(tmp).write_bytes(png)
     return out
+
+
+def _end_session(proc: subprocess.Popen) -> None:
+    """Stop chromium, then whatever of its helper processes (its own session) outlived it."""
+    for sig in (signal.SIGTERM, signal.SIGKILL):
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            pass
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            pass
 
 
 def _devtools_port(proc: subprocess.Popen, deadline: float) -> int:
