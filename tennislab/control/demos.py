@@ -628,10 +628,32 @@ def demonstration_task(args: PretrainArgs, num_envs: int) -> TaskConfig:
                       terminate_on_fall=False, seed=args.seed)
 
 
-def clone(trainer: Trainer, obs: torch.Tensor, actions: torch.Tensor, returns: torch.Tensor, held_out: torch.Tensor,
-          args: PretrainArgs, epochs: int, new_rows: torch.Tensor) -> dict:
+@dataclasses.dataclass
+class LabelledStates:
+    """Everything cloned so far, one row per labelled state: what was observed, the action it is
+    labelled with, its discounted return, and whether its clip (episode) is held out."""
+
+    obs: torch.Tensor = dataclasses.field(default_factory=lambda: torch.zeros(0))
+    actions: torch.Tensor = dataclasses.field(default_factory=lambda: torch.zeros(0))
+    returns: torch.Tensor = dataclasses.field(default_factory=lambda: torch.zeros(0))
+    held_out: torch.Tensor = dataclasses.field(default_factory=lambda: torch.zeros(0, dtype=torch.bool))
+
+    def add(self, played: Played, actions: torch.Tensor, valid: torch.Tensor, held: torch.Tensor, gamma: float) -> torch.Tensor:
+        """Append the valid steps (B, T) of a play with their labels (B, T, A); `held` (B,) per
+        clip. Returns the mask of the rows just added."""
+        rows = (played.obs[valid], actions[valid], discounted(played.reward, valid, gamma)[valid], held[:, None].expand_as(valid)[valid])
+        old = len(self.held_out)
+        for name, new in zip(("obs", "actions", "returns", "held_out"), rows):
+            setattr(self, name, new if old == 0 else torch.cat([getattr(self, name), new]))
+        added = torch.zeros(len(self.held_out), dtype=torch.bool)
+        added[old:] = True
+        return added
+
+
+def clone(trainer: Trainer, data: LabelledStates, args: PretrainArgs, epochs: int, new_rows: torch.Tensor) -> dict:
     """Fit the trainer's actor to the actions and its critic to the returns (observation
     normalisation updated with `new_rows`); returns the last epoch's losses."""
+    obs, actions, returns, held_out = data.obs, data.actions, data.returns, data.held_out
     actor, critic = trainer.alg.actor, trainer.alg.critic
     train = ~held_out
     for model in (actor, critic):
@@ -753,8 +775,7 @@ def run(args: PretrainArgs) -> dict:
     ppo = args.ppo
     held = torch.as_tensor(np.random.default_rng(args.seed).random(len(clips)) < args.held_out_fraction)
     mask = expert.valid
-    held_rows = held[:, None].expand_as(mask)[mask]  # per labelled state: is its clip held out (every round alike)
-    obs, actions, rets, held_out = [], [], [], []
+    data = LabelledStates()
     for world in played_in:
         moved, schedule, missing = plans[world]
         played = hindsight_play(embedding, tasks[world], expert, moved, schedule)
@@ -763,17 +784,13 @@ def run(args: PretrainArgs) -> dict:
         stats |= {f"{name}balls_met": int(scheduled.sum()), f"{name}contacts_without_ball": missing,
                   f"expert_{name}hit_rate": float(played.outcome["hit"][scheduled].mean()) if scheduled.any() else 0.0,
                   f"expert_{name}in_rate": float(played.outcome["in"][scheduled].mean()) if scheduled.any() else 0.0}
-        obs.append(played.obs[mask])
-        actions.append(expert.actions[mask])
-        rets.append(discounted(played.reward, expert.valid, ppo.gamma)[mask])
-        held_out.append(held_rows)
-    obs, actions, rets, held_out = torch.cat(obs), torch.cat(actions), torch.cat(rets), torch.cat(held_out)
+        data.add(played, expert.actions, mask, held, ppo.gamma)
     net_task = stage_task(3)
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, dataclasses.replace(net_task, num_envs=2, launch_pool=4))), ppo, args.out, seed=args.seed,
                       meta={"task": "tennis", "stage": 3, "style": embedding.style, "embedding": str(embedding_file),
                             "env": to_dict(net_task),
                             "pretrained": f"behaviour cloning of {args.demonstrations or 'generated'} demonstrations, balls met in {args.meet_in}"})
-    losses = [clone(trainer, obs, actions, rets, held_out, args, args.epochs, torch.ones(len(obs), dtype=torch.bool))]
+    losses = [clone(trainer, data, args, args.epochs, torch.ones(len(data.obs), dtype=torch.bool))]
     generator = torch.Generator().manual_seed(args.seed)
     rounds = [("kinematic", 0.5 ** (r + 1)) for r in range(args.dagger_rounds)]
     rounds += [("physics", 0.5 ** (r + 1)) for r in range(args.physics_dagger_rounds)]
@@ -781,18 +798,13 @@ def run(args: PretrainArgs) -> dict:
         moved, schedule, _ = plans.get(world, plans["kinematic"])
         seen, labels, hit_rate = dagger_round(trainer, embedding, tasks[world], expert, moved, schedule, beta, args.fit_iterations,
                                               generator, args.progress_bar)
-        obs = torch.cat([obs, seen.obs[mask]])
-        actions = torch.cat([actions, labels[mask]])
-        rets = torch.cat([rets, discounted(seen.reward, mask, ppo.gamma)[mask]])
-        new_rows = torch.zeros(len(obs), dtype=torch.bool)
-        new_rows[-int(mask.sum()):] = True
-        held_out = torch.cat([held_out, held_rows])
-        losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows)
+        new_rows = data.add(seen, labels, mask, held, ppo.gamma)
+        losses.append(clone(trainer, data, args, args.dagger_epochs, new_rows)
                       | {"round": r + 1, "world": world, "expert_share": beta, "played_hit_rate": hit_rate})
     if args.self_rounds:
         args.out.mkdir(parents=True, exist_ok=True)
         trainer.save(args.out / "before_self.pt")
-    rng = np.random.default_rng(args.seed + 1)
+    rng = np.random.default_rng(args.seed + 1)  # which own-play episodes are held out
     for r in range(args.self_rounds):
         world = args.self_world
         own, launcher_hit_rate = own_play(trainer, embedding, tasks[world], args.self_episodes, expert.actions.shape[1],
@@ -803,17 +815,12 @@ def run(args: PretrainArgs) -> dict:
                        "own_frames": own.valid.numel()}
         scheduled = schedule.frame < NEVER
         if not scheduled.any():
-            losses.append(round_stats | {"rows": int((~held_out).sum()), "cloned": False})
+            losses.append(round_stats | {"rows": int((~data.held_out).sum()), "cloned": False})
             continue
         played = hindsight_play(embedding, dataclasses.replace(tasks[world], num_envs=args.self_episodes), own, moved, schedule)
-        obs = torch.cat([obs, played.obs.flatten(0, 1)])
-        actions = torch.cat([actions, own.actions.flatten(0, 1)])
-        rets = torch.cat([rets, discounted(played.reward, own.valid, ppo.gamma).flatten()])
-        new_rows = torch.zeros(len(obs), dtype=torch.bool)
-        new_rows[-own.valid.numel():] = True
-        held = torch.as_tensor(rng.random(len(own.start)) < args.held_out_fraction)
-        held_out = torch.cat([held_out, held[:, None].expand_as(own.valid).flatten()])
-        losses.append(clone(trainer, obs, actions, rets, held_out, args, args.dagger_epochs, new_rows) | round_stats
+        held_own = torch.as_tensor(rng.random(len(own.start)) < args.held_out_fraction)
+        new_rows = data.add(played, own.actions, own.valid, held_own, ppo.gamma)
+        losses.append(clone(trainer, data, args, args.dagger_epochs, new_rows) | round_stats
                       | {"cloned": True, "relabelled_hit_rate": float(played.outcome["hit"][scheduled].mean())})
     moved, schedule, _ = plans["kinematic"]
     _, _, own_hit_rate = dagger_round(trainer, embedding, task, expert, moved, schedule, 0.0, 1, generator)
@@ -825,7 +832,7 @@ def run(args: PretrainArgs) -> dict:
     trainer.progress.wall_s = time.perf_counter() - began
     trainer.save(args.out / LATEST)
     write_resolved_config(args, args.out)
-    summary = {"demonstrations": stats, "clone": losses, "samples": int(len(obs)), "wall_s": round(time.perf_counter() - began, 1)}
+    summary = {"demonstrations": stats, "clone": losses, "samples": int(len(data.obs)), "wall_s": round(time.perf_counter() - began, 1)}
     losses = [c for c in losses if "held_out_action_mse" in c][-1]
     write_json(args.out / "summary.json", summary)
     world = "" if played_in[0] == "kinematic" else "physics_"
