@@ -48,8 +48,9 @@ COMMANDS: dict[str, Union[Leaf, Group]] = {
     }),
     "rally": ("tennislab.eval.rally:run", "the main job: two shipped controllers play rallies; MP4 of the busiest court's rallies, rally summary printed"),
     "eval": ("tennislab.eval.protocol:run", "the paper's protocol: sessions of 15 random balls; hit rate, bounce-in, bounce error quantiles, motion quality, plots"),
-    "control": ("high-level tennis controller: pretrain, train", {
+    "control": ("high-level tennis controller: pretrain, refine, train", {
         "pretrain": ("tennislab.control.demos:run", "behaviour-clone the high-level policy from generated rallies replayed through the MVAE, with balls that meet their contacts"),
+        "refine": ("tennislab.control.search:run", "best-of-K branch search around the policy's own play, cloned back into it (rounds, in either world)"),
         "train": ("tennislab.control.train:run", "PPO-train the high-level policy over MVAE latents + wrist corrections, curriculum stage 1-3; resumable"),
     }),
     "bench": ("run a benchmark; figures as ratios measured in one run", {

@@ -33,7 +33,7 @@ import dataclasses
 import math
 import time
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Literal, Optional, Protocol
 
 import numpy as np
 import torch
@@ -650,7 +650,16 @@ class LabelledStates:
         return added
 
 
-def clone(trainer: Trainer, data: LabelledStates, args: PretrainArgs, epochs: int, new_rows: torch.Tensor) -> dict:
+class FitSettings(Protocol):
+    """What `clone` reads of a command's arguments (pretrain's, refine's)."""
+
+    lr: float
+    batch_size: int
+    seed: int
+    progress_bar: bool
+
+
+def clone(trainer: Trainer, data: LabelledStates, args: FitSettings, epochs: int, new_rows: torch.Tensor) -> dict:
     """Fit the trainer's actor to the actions and its critic to the returns (observation
     normalisation updated with `new_rows`); returns the last epoch's losses."""
     obs, actions, returns, held_out = data.obs, data.actions, data.returns, data.held_out

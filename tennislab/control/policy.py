@@ -32,6 +32,8 @@ class Controller:
     """the training task (observation layout, character and reward settings)"""
     meta: dict
     path: Path
+    embedding_file: Path
+    """where its motion VAE was read from"""
 
     @property
     def style(self) -> str:
@@ -49,7 +51,7 @@ class Controller:
             # A shipped policy (models/control/STYLE/policy.pt) sits beside models/embedding/STYLE/.
             embedding_file = path.resolve().parents[2] / "embedding" / meta["style"] / "mvae.pt"
         return cls(actor=actor, embedding=MotionEmbedding.load(embedding_file), task=from_dict(TaskConfig, meta["env"]),
-                   meta=meta, path=path)
+                   meta=meta, path=path, embedding_file=embedding_file)
 
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:

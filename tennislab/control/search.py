@@ -1,0 +1,348 @@
+"""`tennislab control refine`: best-of-K branch search around the policy's own play, cloned back into it.
+
+Beyond the paper, for our budget. PPO's action noise undid the cloned timing (README), and
+own-play relabelling (`pretrain --self-rounds`) only teaches the policy what it already does: a
+ball moved to meet each swing says nothing about reaching the ball that came. Both worlds are
+deterministic, so the policy's play can be branched instead. Each round:
+
+1. the policy plays `sessions` sessions of the evaluation protocol's kind (15 launcher balls,
+   stage 3 targets) in the chosen world, on seeds of its own; the state just before each launch
+   is kept with the ball that came, its target and wanted spin;
+2. `groups` of those launches are replayed `branches` times each from that state: branch 0 as the
+   policy plays, every other with the action mean offset by one draw (latent and corrections),
+   held for the whole approach. This is a local search around the policy, played exactly in the
+   world it is measured in (in the physics world the body starts on its character's pose);
+3. a branch scores 1 + eq. 9's bounce reward when it hits the ball, else minus its closest
+   approach of racket head to ball;
+4. labels (`--labels`). gradient (default): branch 0's states, up to the ball's contact or
+   hitting point plus `tail_frames`, are labelled with the policy's own actions moved along the
+   rank-weighted mean of the group's offsets, a finite-difference step of the kind evolution
+   strategies take, in which every group counts, misses by how near they came. best: in every
+   group whose best branch hits and beats branch 0, that branch's states are labelled with the
+   actions it took, beside an anchor of branch 0's states in the other groups labelled with the
+   policy's own means;
+5. the actor is fitted to them (`control.demos.clone`, the critic to the branches' returns).
+
+Every round writes `round_<r>.pt` (and `latest.pt`) and its figures into summary.json, so a run
+cut short keeps its rounds; a later run starts from any of them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import torch
+from scipy.stats import rankdata
+from tqdm import tqdm
+
+from tennislab.config import from_dict, write_resolved_config
+from tennislab.control.balls import INCOMING
+from tennislab.control.demos import NEVER, BallSchedule, DemonstrationEnv, LabelledStates, Played, clone
+from tennislab.control.env import TaskConfig, TennisEnv
+from tennislab.control.physics import require_tracker
+from tennislab.control.policy import Controller
+from tennislab.errors import UserError
+from tennislab.eval.protocol import protocol_task
+from tennislab.io import write_json
+from tennislab.physics.launcher import Launch
+from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, read_checkpoint
+from tennislab.rl.vecenv import RslVecEnv, policy_observation
+
+
+@dataclasses.dataclass
+class RefineArgs:
+    policy: Path
+    """the high-level checkpoint to refine (a run's latest.pt or a shipped models/control/STYLE/policy.pt)"""
+    out: Path
+    """run folder: round_<r>.pt, latest.pt, summary.json, config.json"""
+    world: Literal["kinematic", "physics"] = "physics"
+    """where the policy plays and its branches are searched (the world it will be measured in)"""
+    tracker: Path = Path("models/imitation/policy.pt")
+    """the low-level policy of the physics world"""
+    rounds: int = 4
+    sessions: int = 32
+    """protocol sessions the policy plays per round to find the states it meets balls in"""
+    session_balls: int = 15
+    groups: int = 128
+    """launches searched per round"""
+    branches: int = 16
+    """replays of each launch (branch 0: the policy itself)"""
+    latent_noise: float = 0.5
+    """std of a branch's offset of the latent (the MVAE's prior has std 1)"""
+    correction_noise: float = 0.1
+    """std of a branch's offset of the three swing-arm corrections, in radians"""
+    labels: Literal["gradient", "best"] = "gradient"
+    """gradient: branch 0's states labelled with the policy's means moved along the branches'
+    rank-weighted offsets (a finite-difference step, every group counts); best: the winning
+    branch's states labelled with its actions (only groups where some branch hit and beat branch 0)"""
+    step: float = 1.0
+    """gradient labels: how far the means move, as a share of the rank-weighted mean offset"""
+    tail_frames: int = 6
+    """frames after the contact (or the ball's hitting point) that are labelled too"""
+    anchor_ratio: float = 2.0
+    """best labels: anchor rows (the policy's own means where no branch did better) per searched row"""
+    epochs: int = 20
+    lr: float = 1e-4
+    batch_size: int = 512
+    held_out_fraction: float = 0.1
+    """share of each round's groups kept out of the fit (their action error is reported)"""
+    seed: int = 0
+    torch_threads: int = 1
+    progress_bar: bool = True
+
+    def __post_init__(self) -> None:
+        if min(self.rounds, self.sessions, self.session_balls, self.groups, self.epochs, self.batch_size) < 1 or self.branches < 2:
+            raise UserError("rounds, sessions, session_balls, groups, epochs and batch_size must be positive, branches at least 2")
+        if self.latent_noise < 0 or self.correction_noise < 0 or self.tail_frames < 0 or self.anchor_ratio < 0:
+            raise UserError("latent_noise, correction_noise, tail_frames and anchor_ratio must be zero or more")
+        if not 0.0 <= self.held_out_fraction < 1.0:
+            raise UserError(f"held_out_fraction must be in [0, 1), got {self.held_out_fraction}")
+
+
+@dataclasses.dataclass
+class Launches:
+    """L moments of the policy's play just before a ball was launched at it."""
+
+    features: torch.Tensor  # (L, 288) the kinematic character's pose features
+    ball: Launch            # the L balls that came
+    target: np.ndarray      # (L, 2) their asked bounce points
+    topspin: np.ndarray     # (L,) and spins
+
+    def __len__(self) -> int:
+        return len(self.features)
+
+    def take(self, rows: np.ndarray) -> "Launches":
+        return Launches(self.features[torch.as_tensor(rows)], launch_rows(self.ball, rows), self.target[rows], self.topspin[rows])
+
+
+def launch_rows(balls: Launch, rows: np.ndarray) -> Launch:
+    return Launch(pos=balls.pos[rows], vel=balls.vel[rows], spin=balls.spin[rows], bounce_pos=balls.bounce_pos[rows],
+                  bounce_time=balls.bounce_time[rows], interval=balls.interval[rows], acceptance=balls.acceptance)
+
+
+def own_launches(actor: torch.nn.Module, embedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
+    """The policy's play of `task` (protocol sessions): the state before every launch, and its hit rate."""
+    env = TennisEnv(embedding, task)
+    actor.eval()
+    obs = env.observe()
+    features, pool_rows, targets, topspins = [], [], [], []
+    for _ in tqdm(range(env.max_episode_length), desc="own play", unit="frame", disable=not progress):
+        before, launched = env.character.frame.features.clone(), env.balls_launched.copy()
+        with torch.no_grad():
+            action = actor(policy_observation(obs))
+        obs, *_ = env.step(action)
+        new = np.nonzero(env.balls_launched > launched)[0]
+        features.append(before[torch.as_tensor(new)])
+        pool_rows.append(env.pick[new])
+        targets.append(env.target[new])
+        topspins.append(env.target_topspin[new])
+    shots = env.balls.take_finished()
+    ball = launch_rows(env.pool, np.concatenate(pool_rows))
+    launches = Launches(torch.cat(features), ball, np.concatenate(targets), np.concatenate(topspins))
+    return launches, float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
+
+
+@dataclasses.dataclass
+class Branches:
+    """G launches replayed K times each: N = G * K plays of T steps, group-major."""
+
+    obs: torch.Tensor       # (N, T, D) before each step
+    actions: torch.Tensor   # (N, T, A) taken
+    offsets: torch.Tensor   # (N, A) each play's held offset of the action mean (0 for branch 0)
+    hitting_step: np.ndarray  # (N,) the step at which its ball first reaches hitting height
+    reward: torch.Tensor    # (N, T)
+    hit: np.ndarray         # (N,) the ball was returned
+    hit_step: np.ndarray    # (N,) the step of the contact (-1: none)
+    ball_reward: np.ndarray  # (N,) eq. 9 at the contact (0: none, or the wrong spin)
+    landed_in: np.ndarray   # (N,) the return's estimated bounce is in
+    closest_m: np.ndarray   # (N,) closest approach of racket head to the incoming ball
+
+    @property
+    def score(self) -> np.ndarray:
+        """(N,) a hit beats any miss; hits rank by eq. 9, misses by how near the racket came."""
+        return np.where(self.hit, 1.0 + self.ball_reward, -self.closest_m)
+
+
+def play_branches(actor: torch.nn.Module, embedding, task: TaskConfig, launches: Launches, branches: int,
+                  offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False) -> Branches:
+    """Replay each launch `branches` times from its state with held action offsets (branch 0: none),
+    until every ball has passed its hitting point `extra_frames` ago."""
+    g, k = len(launches), branches
+    n = g * k
+    schedule = BallSchedule(frame=np.column_stack([np.ones(n, int), np.full(n, NEVER)]),
+                            ball=np.column_stack([np.repeat(np.arange(g), k), np.zeros(n, int)]),
+                            target=np.stack([np.repeat(launches.target, k, 0), np.full((n, 2), np.nan)], 1),
+                            topspin=np.column_stack([np.repeat(launches.topspin, k), np.ones(n, bool)]),
+                            contact=np.full((n, 2), -1))
+    frames = int(np.ceil(task.rules.max_incoming_s * embedding.fps)) + extra_frames + 2
+    replay_task = dataclasses.replace(task, num_envs=n, episode_frames=frames + 1, launch_pool=1, max_balls=None,
+                                      stagger_episodes=False, terminate_on_fall=False, serve_fraction=0.0)
+    env = DemonstrationEnv(embedding, replay_task, launches.features.repeat_interleave(k, 0), launches.ball, schedule)
+    steps = min(frames, 1 + int(env.hit_frame[:g].max()) + extra_frames)
+    offsets = torch.randn(n, offset_std.numel(), generator=generator) * offset_std
+    offsets[::k] = 0.0
+    actor.eval()
+    obs_all, act_all, rew_all = [], [], []
+    hit, hit_step = np.zeros(n, bool), np.full(n, -1)
+    ball_reward, landed_in, closest = np.zeros(n), np.zeros(n, bool), np.full(n, np.inf)
+    obs = env.observe()
+    for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
+        with torch.no_grad():
+            action = actor(policy_observation(obs)) + offsets
+        obs_all.append(obs)
+        act_all.append(action)
+        obs, reward, _, _, info = env.step(action)
+        rew_all.append(reward)
+        incoming = env.balls.state == INCOMING
+        gap = (env.player_frame.racket_centre.double().numpy() - env.balls.pos)
+        closest = np.where(incoming, np.minimum(closest, np.linalg.norm(gap, axis=1)), closest)
+        now = env.balls.returned & ~hit
+        hit_step[now] = t
+        ball_reward[now] = info["terms"]["ball_reward"].numpy()[now]
+        landed_in[now] = env.balls.estimated_in[now]
+        hit |= now
+    hitting_step = np.repeat(env.hit_frame[:g], k)  # after the launch, which ends step 0
+    return Branches(obs=torch.stack(obs_all, 1), actions=torch.stack(act_all, 1), offsets=offsets, hitting_step=hitting_step,
+                    reward=torch.stack(rew_all, 1), hit=hit,
+                    hit_step=hit_step, ball_reward=ball_reward, landed_in=landed_in, closest_m=np.where(np.isfinite(closest), closest, 99.0))
+
+
+@dataclasses.dataclass
+class Selection:
+    """Which plays of a branch search are labelled: per play (N,) a row mask over its steps."""
+
+    searched: np.ndarray    # (N, T) steps of the winning branches, up to their contact + tail
+    anchor: np.ndarray      # (N, T) branch 0's steps in the groups no branch beat
+    improved: np.ndarray    # (G,) groups whose best branch hits and beats branch 0
+    best_hit: np.ndarray    # (G,) some branch of the group hits
+
+
+def select(result: Branches, branches: int, tail_frames: int) -> Selection:
+    n, steps = result.hit.shape[0], result.obs.shape[1]
+    g = n // branches
+    score = result.score.reshape(g, branches)
+    best = score.argmax(1)
+    rows = np.arange(g) * branches + best
+    improved = result.hit[rows] & (score[np.arange(g), best] > score[:, 0] + 1e-9)
+    searched = np.zeros((n, steps), bool)
+    last = np.minimum(result.hit_step[rows] + tail_frames, steps - 1)
+    for r, e in zip(rows[improved], last[improved]):
+        searched[r, : e + 1] = True
+    anchor = np.zeros((n, steps), bool)
+    anchor[np.arange(g)[~improved] * branches] = True
+    return Selection(searched=searched, anchor=anchor, improved=improved, best_hit=result.hit.reshape(g, branches).any(1))
+
+
+def centred_ranks(score: np.ndarray) -> np.ndarray:
+    """(G, K) ranks within each row mapped onto [-0.5, 0.5], ties sharing their mean rank."""
+    k = score.shape[1]
+    return (rankdata(score, axis=1) - 1.0) / (k - 1) - 0.5
+
+
+def gradient_labels(result: Branches, branches: int, step: float, tail_frames: int) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+    """Branch 0's actions moved by `step` times its group's rank-weighted mean offset
+    (sum_k r_k e_k / sum_k |r_k|), on its steps up to the ball's contact or hitting point plus
+    `tail_frames`; returns (N, T, A) labels, the (N, T) mask of labelled steps (branch 0 only) and
+    the (G, A) moves."""
+    n, steps = result.hit.shape[0], result.obs.shape[1]
+    g = n // branches
+    ranks = torch.as_tensor(centred_ranks(result.score.reshape(g, branches)), dtype=torch.float32)
+    weights = ranks / ranks.abs().sum(1, keepdim=True).clamp_min(1e-9)
+    move = step * torch.einsum("gk,gka->ga", weights, result.offsets.reshape(g, branches, -1))
+    labels = result.actions.clone()
+    labels[::branches] += move[:, None]
+    own = np.arange(g) * branches
+    last = np.where(result.hit[own], result.hit_step[own], result.hitting_step[own]) + tail_frames
+    mask = np.zeros((n, steps), bool)
+    mask[own] = np.arange(steps)[None] <= np.minimum(last, steps - 1)[:, None]
+    return labels, mask, move.numpy()
+
+
+def subsample(mask: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
+    """`mask` with all but `count` of its True entries (drawn at random) turned off."""
+    on = np.flatnonzero(mask)
+    out = np.zeros_like(mask)
+    out.flat[rng.choice(on, size=min(count, len(on)), replace=False)] = True
+    return out
+
+
+def with_anchor(kept: LabelledStates, new_rows: torch.Tensor, played: Played, actions: torch.Tensor, anchor: np.ndarray,
+                held: torch.Tensor, ratio: float, gamma: float, rng: np.random.Generator) -> tuple[LabelledStates, torch.Tensor]:
+    """What one round fits: every searched state kept so far, plus `ratio` anchor rows per kept
+    training row drawn from this round's `anchor` steps; and the mask of this round's rows (the
+    normaliser's update). `kept` itself is left as it was."""
+    data = dataclasses.replace(kept)
+    chosen = subsample(anchor, int(ratio * int((~kept.held_out).sum())), rng)
+    added = data.add(played, actions, torch.as_tensor(chosen), held, gamma)
+    return data, torch.cat([new_rows, torch.zeros(int(added.sum()), dtype=torch.bool)]) | added
+
+
+def run(args: RefineArgs) -> dict:
+    if (args.out / LATEST).exists():
+        raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
+    if args.world == "physics":
+        require_tracker(args.tracker)
+    began = time.perf_counter()
+    torch.set_num_threads(args.torch_threads)
+    controller = Controller.load(args.policy)
+    embedding = controller.embedding
+    state = read_checkpoint(args.policy)
+    ppo = from_dict(PPOConfig, state["ppo"])
+    net_task = dataclasses.replace(controller.task, num_envs=2, launch_pool=4, world="kinematic", serve_fraction=0.0)
+    meta = {**controller.meta, "embedding": str(controller.embedding_file),
+            "refined": {"from": str(args.policy), "world": args.world, "command": "tennislab control refine"}}
+    trainer = Trainer(RslVecEnv(TennisEnv(embedding, net_task)), ppo, args.out, meta=meta, seed=args.seed)
+    trainer.load(args.policy, weights_only=True)
+    actor = trainer.alg.actor
+    latent = embedding.latent_dim
+    offset_std = torch.cat([torch.full((latent,), args.latent_noise), torch.full((trainer.env.num_actions - latent,), args.correction_noise)])
+    rng = np.random.default_rng(args.seed)
+    generator = torch.Generator().manual_seed(args.seed)
+    kept = LabelledStates()
+    rounds = []
+    args.out.mkdir(parents=True, exist_ok=True)
+    write_resolved_config(args, args.out)
+    for r in range(1, args.rounds + 1):
+        t0 = time.perf_counter()
+        task = protocol_task(controller, args.sessions, args.session_balls, seed=100_000 * (args.seed + 1) + 1000 * r,
+                             world=args.world, tracker=args.tracker)
+        launches, own_hit_rate = own_launches(actor, embedding, task, args.progress_bar)
+        if not len(launches):
+            raise UserError(f"no ball was launched in {args.sessions} sessions of {args.session_balls} balls")
+        picked = launches.take(rng.choice(len(launches), size=min(args.groups, len(launches)), replace=False))
+        result = play_branches(actor, embedding, task, picked, args.branches, offset_std, generator, progress=args.progress_bar)
+        chosen = select(result, args.branches, args.tail_frames)
+        g = len(picked)
+        held = torch.as_tensor(np.repeat(rng.random(g) < args.held_out_fraction, args.branches))
+        played = Played(obs=result.obs, reward=result.reward, outcome={})
+        stats = {"round": r, "own_hit_rate": own_hit_rate, "launches": len(launches), "groups": g,
+                 "policy_hit_rate": float(result.hit[:: args.branches].mean()), "best_of_branches_hit_rate": float(chosen.best_hit.mean()),
+                 "policy_in_rate": float(result.landed_in[:: args.branches].mean()),
+                 "best_in_rate": float(result.landed_in.reshape(g, -1).any(1).mean()),
+                 "improved_groups": int(chosen.improved.sum()), "searched_rows": int(chosen.searched.sum())}
+        if args.labels == "gradient":
+            labels, mask, move = gradient_labels(result, args.branches, args.step, args.tail_frames)
+            data = LabelledStates()
+            fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
+            stats |= {"labelled_rows": int(mask.sum()), "mean_move": float(np.linalg.norm(move, axis=1).mean()),
+                      "fit": clone(trainer, data, args, args.epochs, fresh)}
+        else:
+            new_rows = kept.add(played, result.actions, torch.as_tensor(chosen.searched), held, ppo.gamma)
+            if int(chosen.searched.sum()):
+                data, fresh = with_anchor(kept, new_rows, played, result.actions, chosen.anchor, held, args.anchor_ratio, ppo.gamma, rng)
+                stats |= {"anchor_rows": int(len(data.held_out) - len(kept.held_out)), "fit": clone(trainer, data, args, args.epochs, fresh)}
+        stats["wall_s"] = round(time.perf_counter() - t0, 1)
+        rounds.append(stats)
+        trainer.progress.wall_s = time.perf_counter() - began
+        trainer.progress.samples += int(result.obs.shape[0] * result.obs.shape[1] + task.num_envs * task.episode_frames)
+        trainer.save(args.out / f"round_{r}.pt")
+        trainer.save(args.out / LATEST)
+        summary = {"rounds": rounds, "kept_rows": int(len(kept.held_out)), "wall_s": round(time.perf_counter() - began, 1)}
+        write_json(args.out / "summary.json", summary)
+        print(f"round {r}: own hit rate {own_hit_rate:.3f}; branches: policy {stats['policy_hit_rate']:.3f}, "
+              f"best of {args.branches} {stats['best_of_branches_hit_rate']:.3f}; {stats['improved_groups']} of {g} groups improved")
+    return summary

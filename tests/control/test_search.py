@@ -1,0 +1,140 @@
+import dataclasses
+
+import numpy as np
+import pytest
+import torch
+
+from tennislab.control.demos import LabelledStates, Played
+from tennislab.control.env import observation_size
+from tennislab.control.policy import Controller
+from tennislab.control.search import (Branches, RefineArgs, centred_ranks, gradient_labels, own_launches, play_branches, run, select,
+                                      with_anchor)
+from tennislab.errors import UserError
+from tennislab.eval.protocol import protocol_task
+from tennislab.rl.vecenv import policy_observation
+
+
+def synthetic_branches(hit, hit_step, ball_reward, closest, steps=10, offsets=None, hitting_step=None) -> Branches:
+    n = len(hit)
+    return Branches(obs=torch.zeros(n, steps, 4), actions=torch.zeros(n, steps, 2), reward=torch.zeros(n, steps),
+                    offsets=torch.zeros(n, 2) if offsets is None else torch.as_tensor(offsets, dtype=torch.float32),
+                    hitting_step=np.full(n, 5) if hitting_step is None else np.asarray(hitting_step),
+                    hit=np.asarray(hit), hit_step=np.asarray(hit_step), ball_reward=np.asarray(ball_reward, float),
+                    landed_in=np.zeros(n, bool), closest_m=np.asarray(closest, float))
+
+
+def test_the_best_branch_is_labelled_up_to_its_contact_and_the_rest_anchors_the_policy():
+    result = synthetic_branches(
+        # group 0: only branch 1 hits; group 1: the policy hits best; group 2: nobody hits; group 3: branch 2 returns nearer the target
+        hit=[False, True, False, True, True, False, False, False, False, True, False, True],
+        hit_step=[-1, 4, -1, 5, 5, -1, -1, -1, -1, 3, -1, 8],
+        ball_reward=[0, 0.2, 0, 0.5, 0.3, 0, 0, 0, 0, 0.1, 0, 0.9],
+        closest=[0.5, 0.0, 0.1, 0.0, 0.0, 0.4, 0.6, 0.3, 0.05, 0.0, 0.2, 0.0],
+    )
+    chosen = select(result, branches=3, tail_frames=2)
+    assert chosen.improved.tolist() == [True, False, False, True]
+    assert chosen.best_hit.tolist() == [True, True, False, True]
+    assert np.flatnonzero(chosen.searched.any(1)).tolist() == [1, 11]
+    assert chosen.searched[1].tolist() == [True] * 7 + [False] * 3, "contact at step 4 plus two tail frames"
+    assert chosen.searched[11].all(), "the tail is cut at the last step"
+    assert np.flatnonzero(chosen.anchor.any(1)).tolist() == [3, 6], "branch 0 of the groups nobody beat"
+    assert chosen.anchor[3].all()
+
+
+def test_gradient_labels_move_the_policys_own_actions_toward_the_better_offsets():
+    offsets = [[0, 0], [1, 0], [0, 1], [0, 0], [-1, 0], [1, 0]]
+    result = synthetic_branches(
+        # group 0: the +x branch hits, the +y one comes nearer than the policy; group 1: all miss, -x comes nearest
+        hit=[False, True, False, False, False, False], hit_step=[-1, 4, -1, -1, -1, -1], ball_reward=[0] * 6,
+        closest=[0.6, 0.0, 0.3, 0.5, 0.1, 0.9], offsets=offsets, hitting_step=[5, 5, 5, 7, 7, 7],
+    )
+    result.actions[:] = torch.tensor([0.25, -0.5])
+    labels, mask, move = gradient_labels(result, branches=3, step=2.0, tail_frames=1)
+    # ranks: group 0 (-0.5, 0.5, 0), group 1 (0, 0.5, -0.5); weights divide by the sum of |ranks| (1)
+    assert np.allclose(move, [[1.0, 0.0], [-1.0 - 1.0, 0.0]])
+    assert torch.allclose(labels[0, 0], torch.tensor([1.25, -0.5])) and torch.allclose(labels[3, 2], torch.tensor([-1.75, -0.5]))
+    assert torch.equal(labels[[1, 2, 4, 5]], result.actions[[1, 2, 4, 5]]), "only branch 0 is relabelled"
+    assert np.flatnonzero(mask.any(1)).tolist() == [0, 3]
+    assert mask[0].sum() == 7 and mask[3].sum() == 9, "up to the hitting point (step 5, 7) plus one tail frame"
+    assert np.allclose(centred_ranks(np.array([[3.0, 1.0, 1.0, 0.0]])), [[0.5, 0.0, 0.0, -0.5]]), "tied scores share their mean rank"
+
+
+def test_an_anchor_is_drawn_in_proportion_to_the_kept_rows_and_leaves_them_as_they_were():
+    n, steps = 4, 5
+    played = Played(obs=torch.arange(n * steps, dtype=torch.float32).reshape(n, steps, 1).expand(n, steps, 3).contiguous(),
+                    reward=torch.ones(n, steps), outcome={})
+    actions = torch.zeros(n, steps, 2)
+    held = torch.zeros(n, dtype=torch.bool)
+    kept = LabelledStates()
+    searched = torch.zeros(n, steps, dtype=torch.bool)
+    searched[0, :3] = True
+    new_rows = kept.add(played, actions, searched, held, 0.9)
+    anchor = np.zeros((n, steps), bool)
+    anchor[2:] = True
+    data, fresh = with_anchor(kept, new_rows, played, actions, anchor, held, 2.0, 0.9, np.random.default_rng(0))
+    assert len(kept.obs) == 3, "the kept states are not extended by the anchor"
+    assert len(data.obs) == 3 + 6 and fresh.all()
+    assert torch.equal(data.obs[:3], kept.obs)
+    drawn = data.obs[3:, 0].long()
+    assert ((drawn >= 2 * steps) & (drawn < 4 * steps)).all(), "anchor rows come from the anchor steps only"
+    assert len(set(drawn.tolist())) == 6
+
+
+@pytest.fixture(scope="module")
+def tiny(tiny_checkpoint):
+    return Controller.load(tiny_checkpoint)
+
+
+def test_every_launch_of_the_policys_play_is_kept(tiny):
+    task = protocol_task(tiny, num_envs=2, balls=3, seed=5)
+    launches, hit_rate = own_launches(tiny.actor, tiny.embedding, task)
+    assert len(launches) == 6 and 0.0 <= hit_rate <= 1.0
+    assert launches.features.shape == (6, 288) and (launches.features[:, 1] < 0).all(), "the player stands in its own half"
+    assert (launches.ball.pos[:, 1] > 0).all() and (launches.ball.vel[:, 1] < 0).all(), "the balls come from the far side"
+    assert launches.target.shape == (6, 2) and launches.topspin.shape == (6,)
+
+
+def test_branches_replay_each_launch_exactly_and_only_offsets_tell_them_apart(tiny):
+    task = protocol_task(tiny, num_envs=2, balls=2, seed=5)
+    launches, _ = own_launches(tiny.actor, tiny.embedding, task)
+    launches = launches.take(np.array([0, 3]))
+    actions = tiny.embedding.latent_dim + 3
+    same = play_branches(tiny.actor, tiny.embedding, task, launches, 3, torch.zeros(actions), torch.Generator().manual_seed(0))
+    steps = same.obs.shape[1]
+    assert steps > 20 and same.actions.shape == (6, steps, actions)
+    for g in range(2):
+        for b in (1, 2):
+            assert torch.equal(same.obs[3 * g], same.obs[3 * g + b]) and same.closest_m[3 * g] == same.closest_m[3 * g + b]
+    assert not torch.equal(same.obs[0, 0], same.obs[3, 0]), "two launches start from two states"
+    varied = play_branches(tiny.actor, tiny.embedding, task, launches, 3, torch.full((actions,), 0.5), torch.Generator().manual_seed(0))
+    assert torch.equal(varied.obs[::3], same.obs[::3]), "branch 0 is the policy itself"
+    assert torch.equal(varied.obs[1:3, 0], same.obs[1:3, 0]), "every branch of a launch starts where it did"
+    assert not torch.allclose(varied.obs[1, 5], same.obs[1, 5]), "an offset branch plays otherwise"
+    with torch.no_grad():
+        offset = varied.actions[1] - tiny.actor(policy_observation(varied.obs[1]))
+    assert torch.allclose(offset, offset[:1].expand_as(offset), atol=1e-5), "one offset held over the whole approach"
+    assert offset.abs().max() > 0.1
+    assert ((varied.hit_step >= 0) == varied.hit).all()
+
+
+def test_refine_writes_every_round_and_a_loadable_checkpoint(tiny_checkpoint, tmp_path):
+    out = tmp_path / "refined"
+    args = RefineArgs(policy=tiny_checkpoint, out=out, world="kinematic", rounds=2, sessions=2, session_balls=2, groups=3,
+                      branches=3, epochs=1, progress_bar=False)
+    summary = run(args)
+    assert [r["round"] for r in summary["rounds"]] == [1, 2]
+    for r in summary["rounds"]:
+        assert r["groups"] == 3 and r["launches"] == 4
+        assert 0.0 <= r["policy_hit_rate"] <= r["best_of_branches_hit_rate"] <= 1.0
+        assert "fit" in r and r["labelled_rows"] > 0, "gradient labels: every round fits"
+    for name in ("round_1.pt", "round_2.pt", "latest.pt", "summary.json", "config.json"):
+        assert (out / name).is_file(), name
+    refined = Controller.load(out / "latest.pt")
+    assert refined.meta["refined"]["world"] == "kinematic" and refined.meta["init_from"]["path"] == str(tiny_checkpoint)
+    assert refined.act(torch.zeros(1, observation_size(refined.task.forecast_frames))).shape == (1, 35)
+    with pytest.raises(UserError, match="already holds"):
+        run(args)
+    best = run(dataclasses.replace(args, out=tmp_path / "best", labels="best", rounds=1))["rounds"][0]
+    assert ("fit" in best) == (best["searched_rows"] > 0), "best labels fit only where a branch beat the policy"
+    with pytest.raises(UserError, match="branches"):
+        RefineArgs(policy=tiny_checkpoint, out=tmp_path / "x", branches=1)
