@@ -45,6 +45,7 @@ from tennislab.control.demos import NEVER, BallSchedule, DemonstrationEnv, Label
 from tennislab.control.env import TaskConfig, TennisEnv
 from tennislab.control.physics import require_tracker
 from tennislab.control.policy import Controller
+from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
 from tennislab.io import write_json
@@ -124,7 +125,7 @@ def launch_rows(balls: Launch, rows: np.ndarray) -> Launch:
                   bounce_time=balls.bounce_time[rows], interval=balls.interval[rows], acceptance=balls.acceptance)
 
 
-def own_launches(actor: torch.nn.Module, embedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
+def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
     """The policy's play of `task` (protocol sessions): the state before every launch, and its hit rate."""
     env = TennisEnv(embedding, task)
     actor.eval()
@@ -167,7 +168,7 @@ class Branches:
         return np.where(self.hit, 1.0 + self.ball_reward, -self.closest_m)
 
 
-def play_branches(actor: torch.nn.Module, embedding, task: TaskConfig, launches: Launches, branches: int,
+def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, launches: Launches, branches: int,
                   offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False) -> Branches:
     """Replay each launch `branches` times from its state with held action offsets (branch 0: none),
     until every ball has passed its hitting point `extra_frames` ago."""
