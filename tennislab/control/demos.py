@@ -388,9 +388,9 @@ def meeting_balls(balls: MeetingPool, racket: np.ndarray, contacts: list[list[in
             earliest = k + rules.settle_frames
     picks = np.array([r[2] for r in rows], int)
     shifts = np.array([np.r_[r[3], 0.0] for r in rows]).reshape(-1, 3)
-    moved = Launch(pos=pool.pos[picks] + shifts, vel=pool.vel[picks].copy(), spin=pool.spin[picks].copy(),
-                   bounce_pos=pool.bounce_pos[picks] + shifts, bounce_time=pool.bounce_time[picks].copy(),
-                   interval=pool.interval[picks].copy(), acceptance=pool.acceptance)
+    moved = pool.take(picks)
+    moved.pos += shifts
+    moved.bounce_pos += shifts
     per_clip = np.bincount([r[0] for r in rows], minlength=len(contacts))
     k_max = max(int(per_clip.max(initial=0)), 1)
     b = len(contacts)

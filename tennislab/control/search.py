@@ -117,12 +117,7 @@ class Launches:
         return len(self.features)
 
     def take(self, rows: np.ndarray) -> "Launches":
-        return Launches(self.features[torch.as_tensor(rows)], launch_rows(self.ball, rows), self.target[rows], self.topspin[rows])
-
-
-def launch_rows(balls: Launch, rows: np.ndarray) -> Launch:
-    return Launch(pos=balls.pos[rows], vel=balls.vel[rows], spin=balls.spin[rows], bounce_pos=balls.bounce_pos[rows],
-                  bounce_time=balls.bounce_time[rows], interval=balls.interval[rows], acceptance=balls.acceptance)
+        return Launches(self.features[torch.as_tensor(rows)], self.ball.take(rows), self.target[rows], self.topspin[rows])
 
 
 def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
@@ -142,7 +137,7 @@ def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskC
         targets.append(env.target[new])
         topspins.append(env.target_topspin[new])
     shots = env.balls.take_finished()
-    ball = launch_rows(env.pool, np.concatenate(pool_rows))
+    ball = env.pool.take(np.concatenate(pool_rows))
     launches = Launches(torch.cat(features), ball, np.concatenate(targets), np.concatenate(topspins))
     return launches, float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
 
@@ -222,6 +217,13 @@ class Selection:
     best_hit: np.ndarray    # (G,) some branch of the group hits
 
 
+def steps_through(plays: np.ndarray, last: np.ndarray, n: int, steps: int) -> np.ndarray:
+    """(n, steps) mask of steps 0..last[i] (cut at the final step) of each play `plays[i]`, nothing elsewhere."""
+    mask = np.zeros((n, steps), bool)
+    mask[plays] = np.arange(steps)[None] <= np.minimum(last, steps - 1)[:, None]
+    return mask
+
+
 def select(result: Branches, branches: int, tail_frames: int) -> Selection:
     n, steps = result.hit.shape[0], result.obs.shape[1]
     g = n // branches
@@ -229,10 +231,7 @@ def select(result: Branches, branches: int, tail_frames: int) -> Selection:
     best = score.argmax(1)
     rows = np.arange(g) * branches + best
     improved = result.hit[rows] & (score[np.arange(g), best] > score[:, 0] + 1e-9)
-    searched = np.zeros((n, steps), bool)
-    last = np.minimum(result.hit_step[rows] + tail_frames, steps - 1)
-    for r, e in zip(rows[improved], last[improved]):
-        searched[r, : e + 1] = True
+    searched = steps_through(rows[improved], result.hit_step[rows[improved]] + tail_frames, n, steps)
     anchor = np.zeros((n, steps), bool)
     anchor[np.arange(g)[~improved] * branches] = True
     return Selection(searched=searched, anchor=anchor, improved=improved, best_hit=result.hit.reshape(g, branches).any(1))
@@ -258,9 +257,7 @@ def gradient_labels(result: Branches, branches: int, step: float, tail_frames: i
     labels[::branches] += move[:, None]
     own = np.arange(g) * branches
     last = np.where(result.hit[own], result.hit_step[own], result.hitting_step[own]) + tail_frames
-    mask = np.zeros((n, steps), bool)
-    mask[own] = np.arange(steps)[None] <= np.minimum(last, steps - 1)[:, None]
-    return labels, mask, move.numpy()
+    return labels, steps_through(own, last, n, steps), move.numpy()
 
 
 def subsample(mask: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:

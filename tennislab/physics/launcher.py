@@ -63,6 +63,11 @@ class Launch:
     interval: np.ndarray     # (N,) seconds
     acceptance: float        # fraction of candidates kept
 
+    def take(self, rows: np.ndarray) -> "Launch":
+        """The balls at `rows` (copies, in that order)."""
+        return Launch(pos=self.pos[rows], vel=self.vel[rows], spin=self.spin[rows], bounce_pos=self.bounce_pos[rows],
+                      bounce_time=self.bounce_time[rows], interval=self.interval[rows], acceptance=self.acceptance)
+
 
 def _uniform(rng: np.random.Generator, bounds: Range, n: int) -> np.ndarray:
     return rng.uniform(bounds[0], bounds[1], n)
