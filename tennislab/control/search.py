@@ -12,8 +12,11 @@ deterministic, so the policy's play can be branched instead. Each round:
    policy plays, every other with the action mean offset by one draw (latent and corrections),
    held for the whole approach. This is a local search around the policy, played exactly in the
    world it is measured in (in the physics world the body starts on its character's pose);
-3. a branch scores 1 + eq. 9's bounce reward when it hits the ball, else minus its closest
-   approach of racket head to ball;
+3. a branch that misses scores minus its closest approach of racket head to ball; one that hits
+   scores above every miss (`--score`): hit ranks hits by eq. 9's bounce reward (1 + r_ball),
+   aim by where the return goes: in the court above out, nearer the target above farther, the
+   asked spin above the other (eq. 9 pays ~0 beyond 4 m of the target, so it cannot tell a
+   return that lands at the player's feet from one that just misses the line);
 4. labels (`--labels`). gradient (default): branch 0's states, up to the ball's contact or
    hitting point plus `tail_frames`, are labelled with the policy's own actions moved along the
    rank-weighted mean of the group's offsets, a finite-difference step of the kind evolution
@@ -76,6 +79,8 @@ class RefineArgs:
     """std of a branch's offset of the latent (the MVAE's prior has std 1)"""
     correction_noise: float = 0.1
     """std of a branch's offset of the three swing-arm corrections, in radians"""
+    score: Literal["hit", "aim"] = "hit"
+    """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
     labels: Literal["gradient", "best"] = "gradient"
     """gradient: branch 0's states labelled with the policy's means moved along the branches'
     rank-weighted offsets (a finite-difference step, every group counts); best: the winning
@@ -102,6 +107,10 @@ class RefineArgs:
             raise UserError("latent_noise, correction_noise, tail_frames and anchor_ratio must be zero or more")
         if not 0.0 <= self.held_out_fraction < 1.0:
             raise UserError(f"held_out_fraction must be in [0, 1), got {self.held_out_fraction}")
+
+
+AIM_ERROR_SCALE_M = 5.0
+"""the aim score's return at this distance from its target counts half as near as one on it"""
 
 
 @dataclasses.dataclass
@@ -156,11 +165,19 @@ class Branches:
     ball_reward: np.ndarray  # (N,) eq. 9 at the contact (0: none, or the wrong spin)
     landed_in: np.ndarray   # (N,) the return's estimated bounce is in
     closest_m: np.ndarray   # (N,) closest approach of racket head to the incoming ball
+    bounce_error_m: np.ndarray  # (N,) estimated bounce of the return to its target (inf: no hit or no bounce)
+    right_spin: np.ndarray  # (N,) the return has the asked spin
 
-    @property
-    def score(self) -> np.ndarray:
-        """(N,) a hit beats any miss; hits rank by eq. 9, misses by how near the racket came."""
-        return np.where(self.hit, 1.0 + self.ball_reward, -self.closest_m)
+    def score(self, kind: str = "hit") -> np.ndarray:
+        """(N,) a hit beats any miss and misses rank by how near the racket came. Hits rank by eq. 9
+        (kind hit: 1 + r_ball in [1, 2]) or by where they go (aim: 1 + in + 0.5 in and the asked
+        spin + 0.5 / (1 + error / 5 m), in [1, 3])."""
+        if kind == "hit":
+            hit_score = 1.0 + self.ball_reward
+        else:
+            closeness = 1.0 / (1.0 + self.bounce_error_m / AIM_ERROR_SCALE_M)
+            hit_score = 1.0 + self.landed_in + 0.5 * (self.landed_in & self.right_spin) + 0.5 * closeness
+        return np.where(self.hit, hit_score, -self.closest_m)
 
 
 def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, launches: Launches, branches: int,
@@ -185,6 +202,7 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     obs_all, act_all, rew_all = [], [], []
     hit, hit_step = np.zeros(n, bool), np.full(n, -1)
     ball_reward, landed_in, closest = np.zeros(n), np.zeros(n, bool), np.full(n, np.inf)
+    bounce_error, right_spin = np.full(n, np.inf), np.zeros(n, bool)
     obs = env.observe()
     for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
         with torch.no_grad():
@@ -200,11 +218,15 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
         hit_step[now] = t
         ball_reward[now] = info["terms"]["ball_reward"].numpy()[now]
         landed_in[now] = env.balls.estimated_in[now]
+        error = np.linalg.norm(env.balls.estimated_bounce[now] - env.target[now], axis=1)
+        bounce_error[now] = np.where(np.isfinite(error), error, np.inf)
+        right_spin[now] = env.balls.estimated_topspin[now] == env.target_topspin[now]
         hit |= now
     hitting_step = np.repeat(env.hit_frame[:g], k)  # after the launch, which ends step 0
     return Branches(obs=torch.stack(obs_all, 1), actions=torch.stack(act_all, 1), offsets=offsets, hitting_step=hitting_step,
                     reward=torch.stack(rew_all, 1), hit=hit,
-                    hit_step=hit_step, ball_reward=ball_reward, landed_in=landed_in, closest_m=np.where(np.isfinite(closest), closest, 99.0))
+                    hit_step=hit_step, ball_reward=ball_reward, landed_in=landed_in, closest_m=np.where(np.isfinite(closest), closest, 99.0),
+                    bounce_error_m=bounce_error, right_spin=right_spin)
 
 
 @dataclasses.dataclass
@@ -224,10 +246,10 @@ def steps_through(plays: np.ndarray, last: np.ndarray, n: int, steps: int) -> np
     return mask
 
 
-def select(result: Branches, branches: int, tail_frames: int) -> Selection:
+def select(result: Branches, branches: int, tail_frames: int, score_kind: str = "hit") -> Selection:
     n, steps = result.hit.shape[0], result.obs.shape[1]
     g = n // branches
-    score = result.score.reshape(g, branches)
+    score = result.score(score_kind).reshape(g, branches)
     best = score.argmax(1)
     rows = np.arange(g) * branches + best
     improved = result.hit[rows] & (score[np.arange(g), best] > score[:, 0] + 1e-9)
@@ -243,14 +265,15 @@ def centred_ranks(score: np.ndarray) -> np.ndarray:
     return (rankdata(score, axis=1) - 1.0) / (k - 1) - 0.5
 
 
-def gradient_labels(result: Branches, branches: int, step: float, tail_frames: int) -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+def gradient_labels(result: Branches, branches: int, step: float, tail_frames: int,
+                    score_kind: str = "hit") -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
     """Branch 0's actions moved by `step` times its group's rank-weighted mean offset
     (sum_k r_k e_k / sum_k |r_k|), on its steps up to the ball's contact or hitting point plus
     `tail_frames`; returns (N, T, A) labels, the (N, T) mask of labelled steps (branch 0 only) and
     the (G, A) moves."""
     n, steps = result.hit.shape[0], result.obs.shape[1]
     g = n // branches
-    ranks = torch.as_tensor(centred_ranks(result.score.reshape(g, branches)), dtype=torch.float32)
+    ranks = torch.as_tensor(centred_ranks(result.score(score_kind).reshape(g, branches)), dtype=torch.float32)
     weights = ranks / ranks.abs().sum(1, keepdim=True).clamp_min(1e-9)
     move = step * torch.einsum("gk,gka->ga", weights, result.offsets.reshape(g, branches, -1))
     labels = result.actions.clone()
@@ -258,6 +281,12 @@ def gradient_labels(result: Branches, branches: int, step: float, tail_frames: i
     own = np.arange(g) * branches
     last = np.where(result.hit[own], result.hit_step[own], result.hitting_step[own]) + tail_frames
     return labels, steps_through(own, last, n, steps), move.numpy()
+
+
+def median_finite(values: np.ndarray) -> float | None:
+    """The median of the finite entries (None if there are none): e.g. the returns' bounce errors."""
+    finite = values[np.isfinite(values)]
+    return float(np.median(finite)) if len(finite) else None
 
 
 def subsample(mask: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
@@ -313,7 +342,7 @@ def run(args: RefineArgs) -> dict:
             raise UserError(f"no ball was launched in {args.sessions} sessions of {args.session_balls} balls")
         picked = launches.take(rng.choice(len(launches), size=min(args.groups, len(launches)), replace=False))
         result = play_branches(actor, embedding, task, picked, args.branches, offset_std, generator, progress=args.progress_bar)
-        chosen = select(result, args.branches, args.tail_frames)
+        chosen = select(result, args.branches, args.tail_frames, args.score)
         g = len(picked)
         held = torch.as_tensor(np.repeat(rng.random(g) < args.held_out_fraction, args.branches))
         played = Played(obs=result.obs, reward=result.reward, outcome={})
@@ -321,9 +350,10 @@ def run(args: RefineArgs) -> dict:
                  "policy_hit_rate": float(result.hit[:: args.branches].mean()), "best_of_branches_hit_rate": float(chosen.best_hit.mean()),
                  "policy_in_rate": float(result.landed_in[:: args.branches].mean()),
                  "best_in_rate": float(result.landed_in.reshape(g, -1).any(1).mean()),
+                 "policy_median_bounce_error_m": median_finite(result.bounce_error_m[:: args.branches]),
                  "improved_groups": int(chosen.improved.sum()), "searched_rows": int(chosen.searched.sum())}
         if args.labels == "gradient":
-            labels, mask, move = gradient_labels(result, args.branches, args.step, args.tail_frames)
+            labels, mask, move = gradient_labels(result, args.branches, args.step, args.tail_frames, args.score)
             data = LabelledStates()
             fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
             stats |= {"labelled_rows": int(mask.sum()), "mean_move": float(np.linalg.norm(move, axis=1).mean()),

@@ -14,13 +14,17 @@ from tennislab.eval.protocol import protocol_task
 from tennislab.rl.vecenv import policy_observation
 
 
-def synthetic_branches(hit, hit_step, ball_reward, closest, steps=10, offsets=None, hitting_step=None) -> Branches:
+def synthetic_branches(hit, hit_step, ball_reward, closest, steps=10, offsets=None, hitting_step=None, landed_in=None,
+                       bounce_error=None, right_spin=None) -> Branches:
     n = len(hit)
     return Branches(obs=torch.zeros(n, steps, 4), actions=torch.zeros(n, steps, 2), reward=torch.zeros(n, steps),
                     offsets=torch.zeros(n, 2) if offsets is None else torch.as_tensor(offsets, dtype=torch.float32),
                     hitting_step=np.full(n, 5) if hitting_step is None else np.asarray(hitting_step),
                     hit=np.asarray(hit), hit_step=np.asarray(hit_step), ball_reward=np.asarray(ball_reward, float),
-                    landed_in=np.zeros(n, bool), closest_m=np.asarray(closest, float))
+                    landed_in=np.zeros(n, bool) if landed_in is None else np.asarray(landed_in),
+                    closest_m=np.asarray(closest, float),
+                    bounce_error_m=np.full(n, np.inf) if bounce_error is None else np.asarray(bounce_error, float),
+                    right_spin=np.zeros(n, bool) if right_spin is None else np.asarray(right_spin))
 
 
 def test_the_best_branch_is_labelled_up_to_its_contact_and_the_rest_anchors_the_policy():
@@ -57,6 +61,24 @@ def test_gradient_labels_move_the_policys_own_actions_toward_the_better_offsets(
     assert np.flatnonzero(mask.any(1)).tolist() == [0, 3]
     assert mask[0].sum() == 7 and mask[3].sum() == 9, "up to the hitting point (step 5, 7) plus one tail frame"
     assert np.allclose(centred_ranks(np.array([[3.0, 1.0, 1.0, 0.0]])), [[0.5, 0.0, 0.0, -0.5]]), "tied scores share their mean rank"
+
+
+def test_the_aim_score_ranks_returns_by_where_they_go_and_eq9_cannot_tell_them_apart():
+    # a miss; hits: no bounce; out 12 m from the target; out 3 m away; in, wrong spin, 6 m away; in, asked spin, 6 m; in, asked spin, 1 m
+    result = synthetic_branches(
+        hit=[False, True, True, True, True, True, True], hit_step=[-1, 4, 4, 4, 4, 4, 4], ball_reward=[0, 0, 0, 0, 0, 0, 0.78],
+        closest=[0.3, 0, 0, 0, 0, 0, 0], landed_in=[False, False, False, False, True, True, True],
+        bounce_error=[np.inf, np.inf, 12.0, 3.0, 6.0, 6.0, 1.0], right_spin=[False, False, True, True, False, True, True])
+    aim = result.score("aim")
+    assert (np.diff(aim) > 0).all(), aim
+    assert aim[0] == -0.3 and aim[1] == 1.0, "a return that never bounces scores as a bare hit"
+    hit = result.score("hit")
+    assert hit[1] == hit[2] == hit[3] == hit[4] == hit[5] == 1.0, "eq. 9 is ~0 for every return that is not near its target"
+    result.offsets[1], result.offsets[5] = torch.tensor([-1.0, 0.0]), torch.tensor([1.0, 0.0])
+    move_hit = gradient_labels(result, branches=7, step=1.0, tail_frames=0, score_kind="hit")[2]
+    move_aim = gradient_labels(result, branches=7, step=1.0, tail_frames=0, score_kind="aim")[2]
+    assert abs(move_hit[0, 0]) < 1e-6, "under eq. 9 the never-bouncing and the landing-in returns tie"
+    assert move_aim[0, 0] > 0.1, "the aim score moves toward the return that lands in"
 
 
 def test_an_anchor_is_drawn_in_proportion_to_the_kept_rows_and_leaves_them_as_they_were():
