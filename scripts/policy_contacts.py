@@ -1,0 +1,115 @@
+"""Where does a controller's racket meet the ball, and could another face have sent the return in?
+(issue 9's measurement of why the returns land out)
+
+Plays protocol sessions (tennislab.eval.protocol: 15 launcher balls, stage 3 targets) with a
+high-level checkpoint and, at every contact, keeps the ball's state just before the frame, the
+head's velocity over the frame and its face at the end of it (the side toward the ball). Reports
+the head speed and velocity, the face normal's elevation and azimuth (0: facing straight down the
+court), the angle between the face normal and the ball's velocity relative to the head, and how
+many of the returns the environment's bounce estimate put in. Then, with the same impact
+(surface.sphere_impact, the head's restitution, friction and effective mass) and flight forecast
+the environment scores returns with, it counts the contacts that some face within 40 degrees of
+the one they had would have landed in (a 5-degree grid of tilts), and those that a roll of the
+face about the shaft alone would have.
+
+Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023]
+Prints one JSON object. About two minutes on one core for 32 kinematic sessions.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tennislab.control.env import TennisEnv
+from tennislab.control.policy import Controller
+from tennislab.eval.protocol import protocol_task
+from tennislab.kinematics.rotations import quat_to_matrix
+from tennislab.physics.forecast import forecast_shot
+from tennislab.physics.surface import sphere_impact
+
+
+def _quantiles(x: np.ndarray) -> dict:
+    return {"p10": float(np.percentile(x, 10)), "median": float(np.median(x)), "p90": float(np.percentile(x, 90))}
+
+
+def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: vectors v (M, 3) turned by `angle` about unit axes (M, 3)."""
+    along = np.einsum("ij,ij->i", axis, v)[:, None] * axis
+    return v * np.cos(angle) + np.cross(axis, v) * np.sin(angle) + along * (1.0 - np.cos(angle))
+
+
+def contacts(controller: Controller, world: str, sessions: int, seed: int, balls: int = 15) -> tuple[dict[str, np.ndarray], TennisEnv]:
+    """Every contact of `sessions` protocol sessions: the ball before its frame, the head's velocity over it, its axes after."""
+    env = TennisEnv(controller.embedding, protocol_task(controller, sessions, balls, seed, world))
+    keep: dict[str, list] = {k: [] for k in ("ball_pos", "ball_vel", "ball_spin", "head_vel", "normal", "shaft", "target", "estimated_in")}
+    obs = env.observe()
+    for _ in range(env.max_episode_length):
+        pos, vel, spin, returned = env.balls.pos.copy(), env.balls.vel.copy(), env.balls.spin.copy(), env.balls.returned.copy()
+        head_before = env.player_frame.racket_centre.clone()
+        obs, *_ = env.step(controller.act(obs))
+        new = np.flatnonzero(env.balls.returned & ~returned)
+        if not len(new):
+            continue
+        frame, rows = env.player_frame, torch.as_tensor(new)
+        axes = quat_to_matrix(frame.racket_quat[rows]).double().numpy()
+        for name, value in (("ball_pos", pos[new]), ("ball_vel", vel[new]), ("ball_spin", spin[new]),
+                            ("head_vel", (frame.racket_centre[rows] - head_before[rows]).double().numpy() * env.fps),
+                            ("normal", axes[:, :, 2]), ("shaft", axes[:, :, 0]), ("target", env.target[new]),
+                            ("estimated_in", env.balls.estimated_in[new])):
+            keep[name].append(value)
+    return {k: np.concatenate(v) if v else np.zeros((0, 3)) for k, v in keep.items()}, env
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("checkpoint", type=Path)
+    parser.add_argument("--world", choices=("kinematic", "physics"), default="kinematic")
+    parser.add_argument("--sessions", type=int, default=32)
+    parser.add_argument("--seed", type=int, default=2023)
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    c, env = contacts(Controller.load(args.checkpoint), args.world, args.sessions, args.seed)
+    m = len(c["normal"])
+    if m == 0:
+        print(json.dumps({"checkpoint": str(args.checkpoint), "world": args.world, "hits": 0}))
+        return
+    rel = c["ball_vel"] - c["head_vel"]
+    normal = np.where((np.einsum("ij,ij->i", c["normal"], rel) < 0.0)[:, None], c["normal"], -c["normal"])
+    head, flight = env.balls.head, env.balls.estimate_flight
+
+    def lands_in(normals: np.ndarray) -> np.ndarray:
+        vel, spin, _ = sphere_impact(c["ball_vel"], c["ball_spin"], normals, c["head_vel"], head.restitution, head.friction, 0.0,
+                                     flight.params, head.effective_mass_kg)
+        return forecast_shot(c["ball_pos"], vel, spin, flight, target_side=np.ones(m, int), horizon_s=3.0, chunk_s=0.1).lands_in
+
+    shaft = c["shaft"] / np.linalg.norm(c["shaft"], axis=1, keepdims=True)
+    across = np.cross(normal, shaft)
+    across /= np.linalg.norm(across, axis=1, keepdims=True)
+    tilts = np.radians(np.arange(-40, 41, 5))
+    by_roll, by_face = np.zeros(m, bool), np.zeros(m, bool)
+    for a in tilts:
+        rolled = _rotate(normal, shaft, a)
+        by_roll |= lands_in(rolled)
+        for b in tilts:
+            by_face |= lands_in(_rotate(rolled, across, b))
+    cos_rel = -np.einsum("ij,ij->i", normal, rel) / np.linalg.norm(rel, axis=1)
+    print(json.dumps({
+        "checkpoint": str(args.checkpoint), "world": args.world, "sessions": args.sessions, "seed": args.seed, "hits": m,
+        "head_speed_m_s": _quantiles(np.linalg.norm(c["head_vel"], axis=1)),
+        "head_velocity_median_m_s": np.median(c["head_vel"], 0).round(2).tolist(),
+        "face_elevation_deg": _quantiles(np.degrees(np.arcsin(np.clip(normal[:, 2], -1, 1)))),
+        "face_azimuth_deg": _quantiles(np.degrees(np.arctan2(normal[:, 0], normal[:, 1]))),
+        "face_to_relative_velocity_deg": _quantiles(np.degrees(np.arccos(np.clip(cos_rel, -1, 1)))),
+        "estimated_in": int(c["estimated_in"].sum()),
+        "in_with_a_face_within_40_deg": int(by_face.sum()),
+        "in_with_a_roll_about_the_shaft_within_40_deg": int(by_roll.sum()),
+    }, indent=1))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,35 @@
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+from tennislab.control.policy import Controller
+from tennislab.eval.protocol import run_sessions
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("policy_contacts", ROOT / "scripts" / "policy_contacts.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face():
+    script = load_script()
+    controller = Controller.load(ROOT / "models/control/rh1/policy.pt")
+    kept, _ = script.contacts(controller, "kinematic", sessions=16, seed=11, balls=4)
+    shots, _ = run_sessions(controller, 16, 4, batch=16, seed=11, keep=0, progress=False)
+    assert len(kept["normal"]) == int(shots["hit"].sum()) > 0, "one row per hit of the same sessions"
+    assert np.allclose(np.linalg.norm(kept["normal"], axis=1), 1.0, atol=1e-5)
+    assert np.allclose(np.einsum("ij,ij->i", kept["normal"], kept["shaft"]), 0.0, atol=1e-5), "the face normal is across the shaft"
+    assert (kept["ball_vel"][:, 1] < 0).all(), "the ball was coming toward the near player before its contact"
+    assert np.isfinite(kept["head_vel"]).all() and (np.linalg.norm(kept["head_vel"], axis=1) < 60).all()
+
+
+def test_a_rotation_keeps_lengths_and_turns_by_its_angle():
+    script = load_script()
+    v, axis = np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]])
+    turned = script._rotate(v, axis, np.pi / 2)
+    assert np.allclose(turned, [[0.0, 0.0, 1.0]])
