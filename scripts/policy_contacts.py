@@ -28,7 +28,7 @@ import torch
 from tennislab.control.env import TennisEnv
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import protocol_task
-from tennislab.kinematics.rotations import quat_to_matrix
+from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_to_matrix
 from tennislab.physics.forecast import forecast_shot
 from tennislab.physics.surface import sphere_impact
 
@@ -38,9 +38,9 @@ def _quantiles(x: np.ndarray) -> dict:
 
 
 def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
-    """Rodrigues: vectors v (M, 3) turned by `angle` about unit axes (M, 3)."""
-    along = np.einsum("ij,ij->i", axis, v)[:, None] * axis
-    return v * np.cos(angle) + np.cross(axis, v) * np.sin(angle) + along * (1.0 - np.cos(angle))
+    """Vectors v (M, 3) turned by `angle` about unit axes (M, 3)."""
+    turn = axis_angle_to_quat(torch.as_tensor(axis * angle, dtype=torch.float64))
+    return quat_apply(turn, torch.as_tensor(v, dtype=torch.float64)).numpy()
 
 
 def contacts(controller: Controller, world: str, sessions: int, seed: int, balls: int = 15) -> tuple[dict[str, np.ndarray], TennisEnv]:

@@ -57,6 +57,10 @@ from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, read_checkpoint
 from tennislab.rl.vecenv import RslVecEnv, policy_observation
 
 
+ScoreKind = Literal["hit", "aim"]
+"""how a branch search ranks hits (Branches.score)"""
+
+
 @dataclasses.dataclass
 class RefineArgs:
     policy: Path
@@ -79,7 +83,7 @@ class RefineArgs:
     """std of a branch's offset of the latent (the MVAE's prior has std 1)"""
     correction_noise: float = 0.1
     """std of a branch's offset of the three swing-arm corrections, in radians"""
-    score: Literal["hit", "aim"] = "hit"
+    score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
     labels: Literal["gradient", "best"] = "gradient"
     """gradient: branch 0's states labelled with the policy's means moved along the branches'
@@ -168,7 +172,7 @@ class Branches:
     bounce_error_m: np.ndarray  # (N,) estimated bounce of the return to its target (inf: no hit or no bounce)
     right_spin: np.ndarray  # (N,) the return has the asked spin
 
-    def score(self, kind: str = "hit") -> np.ndarray:
+    def score(self, kind: ScoreKind = "hit") -> np.ndarray:
         """(N,) a hit beats any miss and misses rank by how near the racket came. Hits rank by eq. 9
         (kind hit: 1 + r_ball in [1, 2]) or by where they go (aim: 1 + in + 0.5 in and the asked
         spin + 0.5 / (1 + error / 5 m), in [1, 3])."""
@@ -246,7 +250,7 @@ def steps_through(plays: np.ndarray, last: np.ndarray, n: int, steps: int) -> np
     return mask
 
 
-def select(result: Branches, branches: int, tail_frames: int, score_kind: str = "hit") -> Selection:
+def select(result: Branches, branches: int, tail_frames: int, score_kind: ScoreKind = "hit") -> Selection:
     n, steps = result.hit.shape[0], result.obs.shape[1]
     g = n // branches
     score = result.score(score_kind).reshape(g, branches)
@@ -266,7 +270,7 @@ def centred_ranks(score: np.ndarray) -> np.ndarray:
 
 
 def gradient_labels(result: Branches, branches: int, step: float, tail_frames: int,
-                    score_kind: str = "hit") -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
+                    score_kind: ScoreKind = "hit") -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
     """Branch 0's actions moved by `step` times its group's rank-weighted mean offset
     (sum_k r_k e_k / sum_k |r_k|), on its steps up to the ball's contact or hitting point plus
     `tail_frames`; returns (N, T, A) labels, the (N, T) mask of labelled steps (branch 0 only) and
