@@ -62,6 +62,9 @@ ESTIMATE_HZ = 120.0
 (tennislab.sim.world.ball_flight), for a ninth of the cost"""
 
 
+CONTACT_KEYS = ("ball_pos", "ball_vel", "ball_spin", "normal", "head_vel", "head_quat")
+
+
 def swept_heads(c0, q0, c1, q1, substeps: int) -> tuple[np.ndarray, np.ndarray]:
     """The racket head between two control frames (centres (N, 3) and wxyz quaternions (N, 4) at
     each end) at the substeps' ends: (k+1, N, 3) centres along the line and (k+1, N, 4)
@@ -95,6 +98,9 @@ class BallRound:
         """where the returned ball will bounce, estimated at contact"""
         self.estimated_in = np.zeros(n, bool)
         self.estimated_topspin = np.zeros(n, bool)
+        self.contact = {key: np.full((n, 4 if key == "head_quat" else 3), np.nan) for key in CONTACT_KEYS}
+        """the last contact of each row: the ball's state just before the impact, the contact
+        normal, the head's velocity and orientation then (what a face solve needs)"""
         self.launch_root = np.zeros((n, 2))
         self.shots = ShotTable.empty(n)
         """the current ball of each row"""
@@ -133,6 +139,8 @@ class BallRound:
         self.estimated_bounce[mask] = np.nan
         self.estimated_in[mask] = False
         self.estimated_topspin[mask] = False
+        for value in self.contact.values():
+            value[mask] = np.nan
         self.launch_root[mask] = root_xy
         s = self.shots.columns
         s["session"][mask] = session
@@ -197,6 +205,10 @@ class BallRound:
             s["out_spin_rps"][h_idx] = spin_rps(v1[got], w1[got])
             s["stroke"][h_idx] = stroke[h_idx]
             s["reaction_distance"][h_idx] = np.linalg.norm(hit.contact_point[hit.hit][:, :2] - self.launch_root[h_idx], axis=1)
+            for key, value in (("ball_pos", hit.ball_pos_in), ("ball_vel", hit.ball_vel_in), ("normal", hit.normal),
+                               ("head_vel", hit.head_vel), ("head_quat", hit.head_quat)):
+                self.contact[key][h_idx] = value[hit.hit]
+            self.contact["ball_spin"][h_idx] = w0[got]
         t_b, p_b = events.first(BOUNCE, len(active))
         bounced = ~np.isnan(t_b)
         if bounced.any():

@@ -4,7 +4,9 @@ Each control step turns the high-level action into the next target pose (paper 7
 1. the motion VAE decodes the next frame from its previous one and the action's latent;
 2. the action's three corrections set the swing arm's two wrist angles (not its twist) and the
    elbow twist, in place of the decoded ones ("overwrite", the paper) or on top of them ("offset"),
-   within the humanoid's joint limits;
+   within the humanoid's joint limits; with `racket_turn` on, three more turn the racket about its
+   head centre (beyond the paper: the wrist angles turn it about the wrist, which moves the head
+   off the ball as much as it changes the face);
 3. the kinematic constraints turn the head and neck toward the ball and, in two-handed backhands,
    bring the free hand onto the handle by inverse kinematics of its arm;
 4. forward kinematics gives the joints and the racket head.
@@ -30,6 +32,7 @@ from tennislab.humanoid.racket import dominant_wrist, racket_frame_in_wrist
 from tennislab.humanoid.skeleton import JOINT_INDEX, PARENTS, joint_offsets
 from tennislab.kinematics.fk import forward_kinematics
 from tennislab.kinematics.rotations import (
+    axis_angle_to_quat,
     euler_xyz_to_quat,
     matrix_to_quat,
     quat_apply,
@@ -43,6 +46,8 @@ from tennislab.kinematics.rotations import (
 Tensor = torch.Tensor
 NUM_CORRECTIONS = 3
 """dominant wrist: the two hinges that are not the twist; dominant elbow: the twist"""
+NUM_RACKET_TURN = 3
+"""a rotation vector in the racket head's frame (x the shaft, z the face normal)"""
 
 
 @dataclasses.dataclass
@@ -65,10 +70,22 @@ class CharacterConfig:
     """overwrite: the action gives the three joint angles (paper); offset: it adds to the MVAE's"""
     correction_scale: float = 1.0
     """radians per unit of action"""
+    racket_turn: bool = False
+    """beyond the paper: three more actions turn the racket about its head centre, the swing arm
+    following by two-bone IK and the wrist taking the turned orientation, so the face at contact
+    can change without moving the head off the ball (measured: at the shipped rh1's contacts a face
+    within 40 degrees of the one it had would have landed 59 of 104 returns in, where 3 did)"""
+    racket_turn_scale: float = 1.0
+    """radians of racket turn per unit of action"""
     latent_clip: float = 4.0
     """latents are clamped to +- this many prior standard deviations: far outside the prior the
     decoder extrapolates, and an autoregressive rollout can run away from the court"""
     constraints: ConstraintConfig = dataclasses.field(default_factory=ConstraintConfig)
+
+    @property
+    def num_corrections(self) -> int:
+        """the action's entries after the latent"""
+        return NUM_CORRECTIONS + (NUM_RACKET_TURN if self.racket_turn else 0)
 
 
 @dataclasses.dataclass
@@ -134,6 +151,7 @@ class KinematicCharacter:
         self.head_in_wrist = torch.as_tensor(frame.head_centre, dtype=torch.float32)
         self.second_grip_in_wrist = torch.as_tensor(frame.second_grip, dtype=torch.float32)
         self.free_arm = (JOINT_INDEX[f"{free}_Shoulder"], JOINT_INDEX[f"{free}_Elbow"], JOINT_INDEX[f"{free}_Wrist"])
+        self.swing_arm = (JOINT_INDEX[f"{side}_Shoulder"], self.elbow, self.wrist)
         self.head_joints = (JOINT_INDEX["Neck"], JOINT_INDEX["Head"])
         start = embedding.start_poses[:1].expand(num, -1).clone()
         self.rollout = Rollout(embedding, start, decode_poses=True)
@@ -163,7 +181,11 @@ class KinematicCharacter:
         """Decode and correct the next frame of every character; ball_pos (N, 3) (NaN rows: no
         ball) steers the gaze."""
         decoded = self.rollout.step(latents.clamp(-self.cfg.latent_clip, self.cfg.latent_clip))
-        rotations = self.apply_corrections(decoded.rotations, corrections)
+        if corrections.shape[-1] != self.cfg.num_corrections:
+            raise ValueError(f"expected {self.cfg.num_corrections} corrections, got {corrections.shape[-1]}")
+        rotations = self.apply_corrections(decoded.rotations, corrections[:, :NUM_CORRECTIONS])
+        if self.cfg.racket_turn:
+            rotations = self.turn_racket(decoded.root_pos, rotations, corrections[:, NUM_CORRECTIONS:] * self.cfg.racket_turn_scale)
         self.frame = self._finish(decoded.root_pos, rotations, decoded.phase, None, ball_pos)
         return self.frame
 
@@ -184,6 +206,29 @@ class KinematicCharacter:
         rotations (..., 24, 4), within joint limits (the demonstrations' actions)."""
         angles = quat_to_euler_xyz(rotations[..., self.corrected_joints, :])[..., self.correction_rows, self.correction_axes]
         return self._within_limits(angles) / self.cfg.correction_scale
+
+    def turn_racket(self, root: Tensor, rotations: Tensor, turn: Tensor) -> Tensor:
+        """Local rotations with each racket turned by rotation vector turn (N, 3), in its head
+        frame, about its head centre: the wrist takes the turned orientation and the swing arm's
+        shoulder and elbow put the wrist where that keeps the head centre (two-bone IK; beyond the
+        arm's reach the centre moves by the shortfall). Rows with no turn are left exactly."""
+        rows = torch.nonzero(turn.abs().amax(-1) > 1e-7).squeeze(-1)
+        if not len(rows):
+            return rotations
+        positions, world = forward_kinematics(root[rows], rotations[rows], self.offsets)
+        wrist_q = world[:, self.wrist]
+        centre = positions[:, self.wrist] + quat_apply(wrist_q, self.head_in_wrist.expand(len(rows), 3))
+        in_wrist = self.racket_quat_in_wrist.expand(len(rows), 4)
+        # R' = R q with R = W Rw, so W' = W Rw q Rw^-1.
+        turned_q = quat_multiply(wrist_q, quat_multiply(in_wrist, quat_multiply(axis_angle_to_quat(turn[rows]), quat_conjugate(in_wrist))))
+        wrist_at = centre - quat_apply(turned_q, self.head_in_wrist.expand(len(rows), 3))
+        shoulder, elbow, wrist = self.swing_arm
+        local = two_bone_ik(rotations[rows], positions, world, wrist_at, self.swing_arm)
+        _, world = self._refresh(local, positions, world, (shoulder, elbow))
+        local[:, wrist] = quat_normalize(quat_multiply(quat_conjugate(world[:, elbow]), turned_q))
+        out = rotations.clone()
+        out[rows] = local
+        return out
 
     def _within_limits(self, angles: Tensor) -> Tensor:
         return torch.maximum(torch.minimum(angles, self.correction_hi), self.correction_lo)

@@ -31,7 +31,7 @@ import numpy as np
 import torch
 
 from tennislab.control.balls import INCOMING, BallRound, BallRules, swept_heads
-from tennislab.control.character import NUM_CORRECTIONS, CharacterConfig, CharacterFrame, KinematicCharacter
+from tennislab.control.character import CharacterConfig, CharacterFrame, KinematicCharacter
 from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
@@ -153,7 +153,7 @@ class TennisEnv:
         self.cfg = cfg
         self.embedding = embedding
         self.num_envs = cfg.num_envs
-        self.num_actions = embedding.latent_dim + NUM_CORRECTIONS
+        self.num_actions = embedding.latent_dim + cfg.character.num_corrections
         self.max_episode_length = cfg.episode_frames
         self.fps = embedding.fps
         self.substeps = cfg.physics_hz // round(self.fps)

@@ -10,7 +10,8 @@ deterministic, so the policy's play can be branched instead. Each round:
    is kept with the ball that came, its target and wanted spin;
 2. `groups` of those launches are replayed `branches` times each from that state: branch 0 as the
    policy plays, every other with the action mean offset by one draw (latent and corrections),
-   held for the whole approach. This is a local search around the policy, played exactly in the
+   held for the whole approach; a racket turn's offset (policies with `racket_turn`) only in a
+   few frames around the ball's hitting point. This is a local search around the policy, played exactly in the
    world it is measured in (in the physics world the body starts on its character's pose);
 3. a branch that misses scores minus its closest approach of racket head to ball; one that hits
    scores above every miss (`--score`): hit ranks hits by eq. 9's bounce reward (1 + r_ball),
@@ -35,17 +36,19 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 import torch
 from scipy.stats import rankdata
 from tqdm import tqdm
 
-from tennislab.config import from_dict, write_resolved_config
+from tennislab.config import from_dict, to_dict, write_resolved_config
 from tennislab.control.balls import INCOMING
+from tennislab.control.character import NUM_CORRECTIONS, NUM_RACKET_TURN
 from tennislab.control.demos import NEVER, BallSchedule, DemonstrationEnv, LabelledStates, Played, clone
 from tennislab.control.env import TaskConfig, TennisEnv
+from tennislab.control.face import SolvedTurns, solve_turns
 from tennislab.control.physics import require_tracker
 from tennislab.control.policy import Controller
 from tennislab.embedding.rollout import MotionEmbedding
@@ -53,7 +56,9 @@ from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
 from tennislab.io import write_json
 from tennislab.physics.launcher import Launch
-from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, read_checkpoint
+from tennislab.physics.racket import RacketHead
+from tennislab.physics.world import BallFlight
+from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, read_checkpoint, widen_actions
 from tennislab.rl.vecenv import RslVecEnv, policy_observation
 
 
@@ -83,12 +88,33 @@ class RefineArgs:
     """std of a branch's offset of the latent (the MVAE's prior has std 1)"""
     correction_noise: float = 0.1
     """std of a branch's offset of the three swing-arm corrections, in radians"""
+    racket_turn: bool = False
+    """give a policy that lacks them the three racket-turn actions (`CharacterConfig.racket_turn`:
+    the racket turned about its head centre), zero at first, so the policy starts as it played"""
+    turn_noise: float = 0.2
+    """std of a branch's offset of the racket turn, in radians (policies with racket-turn actions)"""
+    turn_window: tuple[int, int] = (4, 2)
+    """the turn's offset is applied only from this many frames before the ball's hitting point to
+    this many after it. Held over the whole approach, a turn changes what the policy sees and
+    it plays otherwise: 0.2 rad held cost rh1 a third of its branches' kinematic hits, in this
+    window none"""
     score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
-    labels: Literal["gradient", "best"] = "gradient"
+    labels: Literal["gradient", "best", "face"] = "gradient"
     """gradient: branch 0's states labelled with the policy's means moved along the branches'
     rank-weighted offsets (a finite-difference step, every group counts); best: the winning
-    branch's states labelled with its actions (only groups where some branch hit and beat branch 0)"""
+    branch's states labelled with its actions (only groups where some branch hit and beat branch 0);
+    face (policies with racket-turn actions): every play that hit labelled with the policy's means,
+    its racket turn around the contact moved by the turn solved there (`tennislab.control.face`)
+    where that lands the return in, beside branch 0's states as they were"""
+    face_weight: int = 10
+    """face labels: each turned step counts this many times in the fit (a round turns a few dozen
+    steps among thousands of the policy's own)"""
+    face_window: tuple[int, int] = (1, 0)
+    """face labels: the solved turn labels the steps from this many before the contact step to this
+    many after it. (1, 0) are the two poses the contact falls between; a turn from 4 steps before
+    changes what the policy sees and it swings otherwise (measured on rh1's kinematic contacts:
+    a solved turn replayed over (1, 0) kept 58 of 64 hits and landed 28 in, over (4, 2) 48 and 14)"""
     step: float = 1.0
     """gradient labels: how far the means move, as a share of the rank-weighted mean offset"""
     tail_frames: int = 6
@@ -107,8 +133,10 @@ class RefineArgs:
     def __post_init__(self) -> None:
         if min(self.rounds, self.sessions, self.session_balls, self.groups, self.epochs, self.batch_size) < 1 or self.branches < 2:
             raise UserError("rounds, sessions, session_balls, groups, epochs and batch_size must be positive, branches at least 2")
-        if self.latent_noise < 0 or self.correction_noise < 0 or self.tail_frames < 0 or self.anchor_ratio < 0:
-            raise UserError("latent_noise, correction_noise, tail_frames and anchor_ratio must be zero or more")
+        if min(self.latent_noise, self.correction_noise, self.turn_noise, self.tail_frames, self.anchor_ratio, *self.turn_window) < 0:
+            raise UserError("latent_noise, correction_noise, turn_noise, tail_frames, anchor_ratio and turn_window must be zero or more")
+        if min(self.face_window) < 0 or self.face_weight < 1:
+            raise UserError("face_window must be zero or more and face_weight positive")
         if not 0.0 <= self.held_out_fraction < 1.0:
             raise UserError(f"held_out_fraction must be in [0, 1), got {self.held_out_fraction}")
 
@@ -161,7 +189,8 @@ class Branches:
 
     obs: torch.Tensor       # (N, T, D) before each step
     actions: torch.Tensor   # (N, T, A) taken
-    offsets: torch.Tensor   # (N, A) each play's held offset of the action mean (0 for branch 0)
+    offsets: torch.Tensor   # (N, A) each play's offset of the action mean (0 for branch 0)
+    offset_on: torch.Tensor  # (N, T, A) bool: where that offset was applied (all steps, or a window)
     hitting_step: np.ndarray  # (N,) the step at which its ball first reaches hitting height
     reward: torch.Tensor    # (N, T)
     hit: np.ndarray         # (N,) the ball was returned
@@ -171,6 +200,8 @@ class Branches:
     closest_m: np.ndarray   # (N,) closest approach of racket head to the incoming ball
     bounce_error_m: np.ndarray  # (N,) estimated bounce of the return to its target (inf: no hit or no bounce)
     right_spin: np.ndarray  # (N,) the return has the asked spin
+    contact: dict[str, np.ndarray]  # `BallRound.contact` of each play's contact (NaN rows: none)
+    target: np.ndarray      # (N, 2) the asked bounce point
 
     def score(self, kind: ScoreKind = "hit") -> np.ndarray:
         """(N,) a hit beats any miss and misses rank by how near the racket came. Hits rank by eq. 9
@@ -185,9 +216,12 @@ class Branches:
 
 
 def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, launches: Launches, branches: int,
-                  offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False) -> Branches:
-    """Replay each launch `branches` times from its state with held action offsets (branch 0: none),
-    until every ball has passed its hitting point `extra_frames` ago."""
+                  offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False,
+                  windowed: Optional[torch.Tensor] = None, window: tuple[int, int] = (0, 0)) -> Branches:
+    """Replay each launch `branches` times from its state with action offsets (branch 0: none),
+    until every ball has passed its hitting point `extra_frames` ago. An offset is held over the
+    whole approach, except on the actions `windowed` (A,) bool: those only from window[0] steps
+    before the ball's hitting point to window[1] after it."""
     g, k = len(launches), branches
     n = g * k
     schedule = BallSchedule(frame=np.column_stack([np.ones(n, int), np.full(n, NEVER)]),
@@ -202,15 +236,21 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     steps = min(frames, 1 + int(env.hit_frame[:g].max()) + extra_frames)
     offsets = torch.randn(n, offset_std.numel(), generator=generator) * offset_std
     offsets[::k] = 0.0
+    windowed = torch.zeros(offset_std.numel(), dtype=torch.bool) if windowed is None else windowed
+    hitting_step = np.repeat(env.hit_frame[:g], k)  # after the launch, which ends step 0
     actor.eval()
-    obs_all, act_all, rew_all = [], [], []
+    obs_all, act_all, rew_all, on_all = [], [], [], []
     hit, hit_step = np.zeros(n, bool), np.full(n, -1)
     ball_reward, landed_in, closest = np.zeros(n), np.zeros(n, bool), np.full(n, np.inf)
     bounce_error, right_spin = np.full(n, np.inf), np.zeros(n, bool)
+    contact = {key: np.full_like(value, np.nan) for key, value in env.balls.contact.items()}
     obs = env.observe()
     for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
         with torch.no_grad():
-            action = actor(policy_observation(obs)) + offsets
+            near = torch.as_tensor((t >= hitting_step - window[0]) & (t <= hitting_step + window[1]))
+            on = ~windowed[None] | near[:, None]
+            action = actor(policy_observation(obs)) + offsets * on
+        on_all.append(on)
         obs_all.append(obs)
         act_all.append(action)
         obs, reward, _, _, info = env.step(action)
@@ -225,12 +265,14 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
         error = np.linalg.norm(env.balls.estimated_bounce[now] - env.target[now], axis=1)
         bounce_error[now] = np.where(np.isfinite(error), error, np.inf)
         right_spin[now] = env.balls.estimated_topspin[now] == env.target_topspin[now]
+        for key, value in env.balls.contact.items():
+            contact[key][now] = value[now]
         hit |= now
-    hitting_step = np.repeat(env.hit_frame[:g], k)  # after the launch, which ends step 0
-    return Branches(obs=torch.stack(obs_all, 1), actions=torch.stack(act_all, 1), offsets=offsets, hitting_step=hitting_step,
+    return Branches(obs=torch.stack(obs_all, 1), actions=torch.stack(act_all, 1), offsets=offsets,
+                    offset_on=torch.stack(on_all, 1), hitting_step=hitting_step,
                     reward=torch.stack(rew_all, 1), hit=hit,
                     hit_step=hit_step, ball_reward=ball_reward, landed_in=landed_in, closest_m=np.where(np.isfinite(closest), closest, 99.0),
-                    bounce_error_m=bounce_error, right_spin=right_spin)
+                    bounce_error_m=bounce_error, right_spin=right_spin, contact=contact, target=env.target.copy())
 
 
 @dataclasses.dataclass
@@ -272,8 +314,8 @@ def centred_ranks(score: np.ndarray) -> np.ndarray:
 def gradient_labels(result: Branches, branches: int, step: float, tail_frames: int,
                     score_kind: ScoreKind = "hit") -> tuple[torch.Tensor, np.ndarray, np.ndarray]:
     """Branch 0's actions moved by `step` times its group's rank-weighted mean offset
-    (sum_k r_k e_k / sum_k |r_k|), on its steps up to the ball's contact or hitting point plus
-    `tail_frames`; returns (N, T, A) labels, the (N, T) mask of labelled steps (branch 0 only) and
+    (sum_k r_k e_k / sum_k |r_k|) where the offsets were applied, on its steps up to the ball's
+    contact or hitting point plus `tail_frames`; returns (N, T, A) labels, the (N, T) mask of labelled steps (branch 0 only) and
     the (G, A) moves."""
     n, steps = result.hit.shape[0], result.obs.shape[1]
     g = n // branches
@@ -281,10 +323,34 @@ def gradient_labels(result: Branches, branches: int, step: float, tail_frames: i
     weights = ranks / ranks.abs().sum(1, keepdim=True).clamp_min(1e-9)
     move = step * torch.einsum("gk,gka->ga", weights, result.offsets.reshape(g, branches, -1))
     labels = result.actions.clone()
-    labels[::branches] += move[:, None]
+    labels[::branches] += move[:, None] * result.offset_on[::branches]
     own = np.arange(g) * branches
     last = np.where(result.hit[own], result.hit_step[own], result.hitting_step[own]) + tail_frames
     return labels, steps_through(own, last, n, steps), move.numpy()
+
+
+def face_labels(result: Branches, branches: int, window: tuple[int, int], tail_frames: int, head: RacketHead, flight: BallFlight,
+                turn_scale: float) -> tuple[torch.Tensor, np.ndarray, torch.Tensor, np.ndarray, SolvedTurns]:
+    """The policy's own means on every play, with the racket turn of the steps from window[0]
+    before each contact to window[1] after it moved by the turn solved at that contact where the
+    solve lands the return in (`face.solve_turns`; the returns go to the far half, +y). Labelled:
+    those plays up to their contact plus `tail_frames`, and branch 0 of every group up to its
+    contact or hitting point plus tail. Returns the (N, T, A) labels, the (N, T) mask, the (U, T)
+    turned steps of the U plays `use` whose turn was changed, and the solve of every hit."""
+    n, steps, _ = result.actions.shape
+    own = result.actions - result.offsets[:, None] * result.offset_on
+    rows = np.flatnonzero(result.hit)
+    solved = solve_turns({k: v[rows] for k, v in result.contact.items()}, result.target[rows], np.ones(len(rows), int), head, flight)
+    use = rows[solved.lands_in]
+    t = np.arange(steps)[None]
+    near = torch.as_tensor((t >= result.hit_step[use, None] - window[0]) & (t <= result.hit_step[use, None] + window[1]))
+    labels = own.clone()
+    delta = torch.as_tensor(solved.turn[solved.lands_in] / turn_scale, dtype=labels.dtype)
+    labels[use, :, -NUM_RACKET_TURN:] += delta[:, None] * near[..., None]
+    first = np.arange(n // branches) * branches
+    last = np.where(result.hit[first], result.hit_step[first], result.hitting_step[first]) + tail_frames
+    mask = steps_through(use, result.hit_step[use] + tail_frames, n, steps) | steps_through(first, last, n, steps)
+    return labels, mask, near, use, solved
 
 
 def median_finite(values: np.ndarray) -> float | None:
@@ -322,15 +388,24 @@ def run(args: RefineArgs) -> dict:
     controller = Controller.load(args.policy)
     embedding = controller.embedding
     state = read_checkpoint(args.policy)
+    if args.labels == "face" and not (args.racket_turn or controller.task.character.racket_turn):
+        raise UserError("face labels turn the racket: give the policy racket-turn actions (--racket-turn)")
+    if args.racket_turn and not controller.task.character.racket_turn:
+        state = widen_actions(state, NUM_RACKET_TURN)
+        character = dataclasses.replace(controller.task.character, racket_turn=True)
+        controller = dataclasses.replace(controller, task=dataclasses.replace(controller.task, character=character))
     ppo = from_dict(PPOConfig, state["ppo"])
     net_task = dataclasses.replace(controller.task, num_envs=2, launch_pool=4, world="kinematic", serve_fraction=0.0)
-    meta = {**controller.meta, "embedding": str(controller.embedding_file),
+    meta = {**controller.meta, "embedding": str(controller.embedding_file), "env": to_dict(controller.task),
             "refined": {"from": str(args.policy), "world": args.world, "command": "tennislab control refine"}}
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, net_task)), ppo, args.out, meta=meta, seed=args.seed)
-    trainer.load(args.policy, weights_only=True)
+    trainer.load(args.policy, weights_only=True, state=state)
     actor = trainer.alg.actor
     latent = embedding.latent_dim
-    offset_std = torch.cat([torch.full((latent,), args.latent_noise), torch.full((trainer.env.num_actions - latent,), args.correction_noise)])
+    turns = NUM_RACKET_TURN if controller.task.character.racket_turn else 0
+    offset_std = torch.cat([torch.full((latent,), args.latent_noise), torch.full((NUM_CORRECTIONS,), args.correction_noise),
+                            torch.full((turns,), args.turn_noise)])
+    windowed = torch.arange(len(offset_std)) >= latent + NUM_CORRECTIONS
     rng = np.random.default_rng(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
     kept = LabelledStates()
@@ -345,7 +420,8 @@ def run(args: RefineArgs) -> dict:
         if not len(launches):
             raise UserError(f"no ball was launched in {args.sessions} sessions of {args.session_balls} balls")
         picked = launches.take(rng.choice(len(launches), size=min(args.groups, len(launches)), replace=False))
-        result = play_branches(actor, embedding, task, picked, args.branches, offset_std, generator, progress=args.progress_bar)
+        result = play_branches(actor, embedding, task, picked, args.branches, offset_std, generator, progress=args.progress_bar,
+                               windowed=windowed, window=args.turn_window)
         chosen = select(result, args.branches, args.tail_frames, args.score)
         g = len(picked)
         held = torch.as_tensor(np.repeat(rng.random(g) < args.held_out_fraction, args.branches))
@@ -356,12 +432,25 @@ def run(args: RefineArgs) -> dict:
                  "best_in_rate": float(result.landed_in.reshape(g, -1).any(1).mean()),
                  "policy_median_bounce_error_m": median_finite(result.bounce_error_m[:: args.branches]),
                  "improved_groups": int(chosen.improved.sum()), "searched_rows": int(chosen.searched.sum())}
-        if args.labels == "gradient":
-            labels, mask, move = gradient_labels(result, args.branches, args.step, args.tail_frames, args.score)
+        if args.labels in ("gradient", "face"):
             data = LabelledStates()
-            fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
-            stats |= {"labelled_rows": int(mask.sum()), "mean_move": float(np.linalg.norm(move, axis=1).mean()),
-                      "fit": clone(trainer, data, args, args.epochs, fresh)}
+            if args.labels == "gradient":
+                labels, mask, move = gradient_labels(result, args.branches, args.step, args.tail_frames, args.score)
+                stats["mean_move"] = float(np.linalg.norm(move, axis=1).mean())
+                fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
+            else:
+                balls = trainer.env.task.balls
+                labels, mask, turned, use, solved = face_labels(result, args.branches, args.face_window, args.tail_frames, balls.head,
+                                                                balls.estimate_flight, controller.task.character.racket_turn_scale)
+                stats |= {"contacts": int(result.hit.sum()), "solved_in": int(solved.lands_in.sum()),
+                          "median_solved_turn_deg": median_finite(np.degrees(np.linalg.norm(solved.turn[solved.lands_in], axis=1)))}
+                fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
+                again = torch.zeros_like(torch.as_tensor(mask))
+                again[torch.as_tensor(use)] = turned
+                for _ in range(args.face_weight - 1):
+                    fresh = torch.cat([fresh, torch.zeros(int(again.sum()), dtype=torch.bool)])
+                    data.add(played, labels, again, held, ppo.gamma)
+            stats |= {"labelled_rows": int(mask.sum()), "fitted_rows": len(data.held_out), "fit": clone(trainer, data, args, args.epochs, fresh)}
         else:
             new_rows = kept.add(played, result.actions, torch.as_tensor(chosen.searched), held, ppo.gamma)
             if int(chosen.searched.sum()):

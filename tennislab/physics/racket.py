@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from tennislab.kinematics.rotations import (
-    quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle, quat_to_matrix,
+    axis_angle_to_quat, matrix_to_quat, quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle, quat_to_matrix,
 )
 from tennislab.physics.ball import MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_step, substeps_for
 from tennislab.physics.surface import sphere_impact
@@ -65,6 +65,11 @@ class RacketHit:
     spin: np.ndarray
     contact_point: np.ndarray  # (N, 3) world point of contact on the head (NaN without a hit)
     impulse: np.ndarray        # (N, 3) impulse on the ball, N s; the racket gets -impulse at contact_point
+    ball_pos_in: np.ndarray    # (N, 3) the ball's centre at contact, before the impact (NaN without a hit)
+    ball_vel_in: np.ndarray    # (N, 3) its velocity then
+    normal: np.ndarray         # (N, 3) the contact normal the impact used
+    head_vel: np.ndarray       # (N, 3) the head's velocity at the contact point
+    head_quat: np.ndarray      # (N, 4) the head's orientation at contact (wxyz; its z is the face normal)
 
     @property
     def reaction(self) -> np.ndarray:
@@ -129,6 +134,11 @@ class _HeadMotion:
     def centre(self, s: np.ndarray) -> np.ndarray:
         return self.c0 + s[:, None] * self.dc
 
+    def quat(self, s: np.ndarray) -> np.ndarray:
+        """(N, 4) wxyz orientations at fractions s."""
+        turn = axis_angle_to_quat(torch.from_numpy(s[:, None] * self.rotvec))
+        return quat_multiply(turn, matrix_to_quat(torch.from_numpy(self.rot0))).numpy()
+
     def to_local(self, s: np.ndarray, world_vec: np.ndarray) -> np.ndarray:
         return np.einsum("nji,nj->ni", self.rot0, _rotate(world_vec, self.rotvec, -s))
 
@@ -166,7 +176,9 @@ def swept_racket_hit(
 
     result = RacketHit(
         hit=np.zeros(n, bool), time_fraction=np.full(n, np.nan), pos=p1.copy(), vel=v1.copy(), spin=spin.copy(),
-        contact_point=np.full((n, 3), np.nan), impulse=np.zeros((n, 3)),
+        contact_point=np.full((n, 3), np.nan), impulse=np.zeros((n, 3)), ball_pos_in=np.full((n, 3), np.nan),
+        ball_vel_in=np.full((n, 3), np.nan), normal=np.full((n, 3), np.nan), head_vel=np.full((n, 3), np.nan),
+        head_quat=np.full((n, 4), np.nan),
     )
     touched = np.nonzero(~np.isnan(s_hit))[0]
     if not len(touched):
@@ -192,6 +204,9 @@ def swept_racket_hit(
     result.pos[rows], result.vel[rows], result.spin[rows] = pos_e, vel_e, new_spin[approaching]
     result.contact_point[rows] = contact[approaching]
     result.impulse[rows] = impulse[approaching]
+    result.ball_pos_in[rows], result.ball_vel_in[rows] = pos_c[approaching], vel_c[approaching]
+    result.normal[rows], result.head_vel[rows] = normal[approaching], head_vel[approaching]
+    result.head_quat[rows] = sub_motion.subset(np.flatnonzero(approaching)).quat(s)
     return result
 
 

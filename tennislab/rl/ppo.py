@@ -157,9 +157,10 @@ class Trainer:
         with atomic_path(path) as tmp:
             torch.save(state, tmp)
 
-    def load(self, path: Path, weights_only: bool = False) -> dict[str, Any]:
-        """Restore a checkpoint; weights_only: the networks only (fine-tuning from another run)."""
-        state = read_checkpoint(path)
+    def load(self, path: Path, weights_only: bool = False, state: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Restore a checkpoint; weights_only: the networks only (fine-tuning from another run);
+        `state`: the checkpoint as already read (and changed, e.g. `widen_actions`) from `path`."""
+        state = read_checkpoint(path) if state is None else state
         num_obs = int(self.env.get_observations()[POLICY_GROUP].shape[1])
         if (state["num_obs"], state["num_actions"]) != (num_obs, self.env.num_actions):
             raise UserError(
@@ -294,6 +295,23 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
         raise UserError(f"{path} is not a tennislab PPO checkpoint (version {CHECKPOINT_VERSION})")
     return state
+
+
+def widen_actions(state: dict[str, Any], extra: int) -> dict[str, Any]:
+    """A copy of a checkpoint whose actor has `extra` more actions, appended after the old ones:
+    their mean starts at zero (the output layer's new rows and biases are zero, so the policy acts
+    as before) and their exploration noise is that of the last `extra` old actions. The optimiser
+    state is dropped."""
+    actor = dict(state["actor_state_dict"])
+    last = max(int(k.split(".")[1]) for k in actor if k.startswith("mlp.") and k.endswith(".weight"))
+    weight, bias = actor[f"mlp.{last}.weight"], actor[f"mlp.{last}.bias"]
+    actor[f"mlp.{last}.weight"] = torch.cat([weight, weight.new_zeros(extra, weight.shape[1])])
+    actor[f"mlp.{last}.bias"] = torch.cat([bias, bias.new_zeros(extra)])
+    for key in ("distribution.std_param", "distribution.log_std_param"):
+        if key in actor:
+            actor[key] = torch.cat([actor[key], actor[key][-extra:]])
+    out = {k: v for k, v in state.items() if k != "optimizer_state_dict"}
+    return {**out, "actor_state_dict": actor, "num_actions": int(state["num_actions"]) + extra}
 
 
 def load_actor(path: str | Path) -> tuple[MLPModel, dict[str, Any]]:

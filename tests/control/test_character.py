@@ -118,3 +118,28 @@ def test_latents_far_outside_the_prior_are_clamped(embedding, clip):
     fa = a.step(z, torch.zeros(1, 3))
     fb = b.step(torch.full((1, embedding.latent_dim), clip), torch.zeros(1, 3))
     assert torch.allclose(fa.root_pos, fb.root_pos)
+
+
+def test_racket_turn_turns_the_racket_about_its_head_centre(embedding):
+    """With racket_turn the three extra actions turn the racket by that rotation vector in its own
+    frame, the head centre staying put (the arm follows by IK), and no other joint moves."""
+    from tennislab.kinematics.rotations import axis_angle_to_quat, quat_geodesic, quat_multiply
+
+    n = 6
+    plain = KinematicCharacter(embedding, n, CharacterConfig(constraints=NO_CONSTRAINTS))
+    turned = KinematicCharacter(embedding, n, CharacterConfig(racket_turn=True, racket_turn_scale=0.5, constraints=NO_CONSTRAINTS))
+    corrections = torch.tensor([[0.1, -0.2, 0.3]] * n)
+    turn = torch.tensor([[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [0.0, 0.0, 0.2], [0.1, -0.2, 0.15], [0.0, 0.0, 0.0], [-0.3, 0.1, 0.0]])
+    f0 = _step(plain, n, corrections)
+    f1 = _step(turned, n, torch.cat([corrections, turn / 0.5], 1))
+    assert (f1.racket_centre - f0.racket_centre).norm(dim=-1).max() < 1e-3, "the head centre stays"
+    want = quat_multiply(f0.racket_quat, axis_angle_to_quat(turn))
+    assert quat_geodesic(f1.racket_quat, want).max() < 1e-3
+    assert quat_geodesic(f1.racket_quat[:4], f0.racket_quat[:4]).min() > 0.19, "the face turned"
+    assert torch.equal(f1.rotations[4], f0.rotations[4]), "no turn: the pose as decoded"
+    arm = [plain.swing_arm[0], plain.swing_arm[1], plain.wrist]
+    others = [j for j in range(24) if j not in arm]
+    assert torch.equal(f1.rotations[:, others], f0.rotations[:, others]), "only the swing arm moves"
+    assert turned.cfg.num_corrections == 6 and plain.cfg.num_corrections == 3
+    with pytest.raises(ValueError, match="6 corrections"):
+        _step(turned, n, corrections)

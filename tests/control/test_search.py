@@ -4,27 +4,30 @@ import numpy as np
 import pytest
 import torch
 
+from tennislab.control.balls import CONTACT_KEYS
 from tennislab.control.demos import LabelledStates, Played
 from tennislab.control.env import observation_size
 from tennislab.control.policy import Controller
-from tennislab.control.search import (Branches, RefineArgs, centred_ranks, gradient_labels, own_launches, play_branches, run, select,
-                                      with_anchor)
+from tennislab.control.search import (Branches, RefineArgs, centred_ranks, face_labels, gradient_labels, own_launches, play_branches,
+                                      run, select, with_anchor)
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
 from tennislab.rl.vecenv import policy_observation
 
 
 def synthetic_branches(hit, hit_step, ball_reward, closest, steps=10, offsets=None, hitting_step=None, landed_in=None,
-                       bounce_error=None, right_spin=None) -> Branches:
+                       bounce_error=None, right_spin=None, offset_on=None) -> Branches:
     n = len(hit)
     return Branches(obs=torch.zeros(n, steps, 4), actions=torch.zeros(n, steps, 2), reward=torch.zeros(n, steps),
                     offsets=torch.zeros(n, 2) if offsets is None else torch.as_tensor(offsets, dtype=torch.float32),
+                    offset_on=torch.ones(n, steps, 2, dtype=torch.bool) if offset_on is None else torch.as_tensor(offset_on),
                     hitting_step=np.full(n, 5) if hitting_step is None else np.asarray(hitting_step),
                     hit=np.asarray(hit), hit_step=np.asarray(hit_step), ball_reward=np.asarray(ball_reward, float),
                     landed_in=np.zeros(n, bool) if landed_in is None else np.asarray(landed_in),
                     closest_m=np.asarray(closest, float),
                     bounce_error_m=np.full(n, np.inf) if bounce_error is None else np.asarray(bounce_error, float),
-                    right_spin=np.zeros(n, bool) if right_spin is None else np.asarray(right_spin))
+                    right_spin=np.zeros(n, bool) if right_spin is None else np.asarray(right_spin),
+                    contact={key: np.full((n, 4 if key == "head_quat" else 3), np.nan) for key in CONTACT_KEYS}, target=np.zeros((n, 2)))
 
 
 def test_the_best_branch_is_labelled_up_to_its_contact_and_the_rest_anchors_the_policy():
@@ -58,6 +61,12 @@ def test_gradient_labels_move_the_policys_own_actions_toward_the_better_offsets(
     assert np.allclose(move, [[1.0, 0.0], [-1.0 - 1.0, 0.0]])
     assert torch.allclose(labels[0, 0], torch.tensor([1.25, -0.5])) and torch.allclose(labels[3, 2], torch.tensor([-1.75, -0.5]))
     assert torch.equal(labels[[1, 2, 4, 5]], result.actions[[1, 2, 4, 5]]), "only branch 0 is relabelled"
+    # An offset applied only on some steps (a window) moves the labels only there.
+    on = torch.ones(6, 10, 2, dtype=torch.bool)
+    on[:, :3, 0] = False
+    windowed = dataclasses.replace(result, offset_on=on)
+    labels, _, _ = gradient_labels(windowed, branches=3, step=2.0, tail_frames=1)
+    assert torch.allclose(labels[0, :3], result.actions[0, :3]) and torch.allclose(labels[0, 3], torch.tensor([1.25, -0.5]))
     assert np.flatnonzero(mask.any(1)).tolist() == [0, 3]
     assert mask[0].sum() == 7 and mask[3].sum() == 9, "up to the hitting point (step 5, 7) plus one tail frame"
     assert np.allclose(centred_ranks(np.array([[3.0, 1.0, 1.0, 0.0]])), [[0.5, 0.0, 0.0, -0.5]]), "tied scores share their mean rank"
@@ -137,6 +146,18 @@ def test_branches_replay_each_launch_exactly_and_only_offsets_tell_them_apart(ti
     assert torch.allclose(offset, offset[:1].expand_as(offset), atol=1e-5), "one offset held over the whole approach"
     assert offset.abs().max() > 0.1
     assert ((varied.hit_step >= 0) == varied.hit).all()
+    assert varied.offset_on.all(), "no windowed actions: every offset is on at every step"
+    # Windowed actions (the last three) get their offset only around the ball's hitting point.
+    windowed = torch.arange(actions) >= actions - 3
+    part = play_branches(tiny.actor, tiny.embedding, task, launches, 3, torch.full((actions,), 0.5), torch.Generator().manual_seed(0),
+                         windowed=windowed, window=(2, 1))
+    with torch.no_grad():
+        applied = part.actions[1] - tiny.actor(policy_observation(part.obs[1]))
+    steps_on = (part.hitting_step[1] - 2 <= torch.arange(steps)) & (torch.arange(steps) <= part.hitting_step[1] + 1)
+    assert steps_on.sum() == 4 and torch.equal(part.offset_on[1, :, -1], steps_on)
+    assert torch.allclose(applied[steps_on, -3:], part.offsets[1, -3:].expand(4, 3), atol=1e-5)
+    assert applied[~steps_on, -3:].abs().max() < 1e-5, "outside the window the turn's offset is off"
+    assert torch.allclose(applied[:, :-3], part.offsets[1, :-3].expand(steps, actions - 3), atol=1e-5), "the rest is held"
 
 
 def test_refine_writes_every_round_and_a_loadable_checkpoint(tiny_checkpoint, tmp_path):
@@ -160,3 +181,43 @@ def test_refine_writes_every_round_and_a_loadable_checkpoint(tiny_checkpoint, tm
     assert ("fit" in best) == (best["searched_rows"] > 0), "best labels fit only where a branch beat the policy"
     with pytest.raises(UserError, match="branches"):
         RefineArgs(policy=tiny_checkpoint, out=tmp_path / "x", branches=1)
+
+
+def test_refine_can_give_a_policy_racket_turn_actions_that_start_at_zero(tiny_checkpoint, tmp_path):
+    args = RefineArgs(policy=tiny_checkpoint, out=tmp_path / "turned", world="kinematic", rounds=1, sessions=2, session_balls=2,
+                      groups=3, branches=3, epochs=1, progress_bar=False, racket_turn=True, latent_noise=0.0, correction_noise=0.0,
+                      lr=0.0)
+    run(args)
+    after = Controller.load(args.out / "latest.pt")
+    assert after.task.character.racket_turn and not Controller.load(tiny_checkpoint).task.character.racket_turn
+    obs = torch.randn(4, observation_size(after.task.forecast_frames))
+    acted = after.act(obs)
+    assert acted.shape == (4, 38)
+    assert torch.equal(acted[:, 35:], torch.zeros(4, 3)), "the turn starts at zero (and lr 0 leaves its zero weights)"
+    again = run(dataclasses.replace(args, policy=args.out / "latest.pt", out=tmp_path / "again"))
+    assert again["rounds"][0]["groups"] == 3, "a policy that has the turn keeps it"
+    assert Controller.load(tmp_path / "again" / "latest.pt").act(obs).shape == (4, 38)
+
+
+def test_face_labels_turn_the_racket_only_around_contacts_whose_solve_lands_in():
+    from tests.control.test_face import FLIGHT, HEAD, contacts
+
+    both = contacts([20.0, 60.0])
+    contact = {k: np.stack([np.full(v.shape[1], np.nan), v[0], v[1], np.full(v.shape[1], np.nan)]) for k, v in both.items()}
+    offsets = torch.zeros(4, 5)
+    offsets[1, 0] = 0.5
+    result = synthetic_branches(hit=[False, True, True, False], hit_step=[-1, 6, 4, -1], ball_reward=[0] * 4, closest=[0.3, 0, 0, 0.4],
+                                offsets=offsets, hitting_step=[6, 6, 5, 5])
+    result = dataclasses.replace(result, actions=torch.full((4, 10, 5), 0.1) + offsets[:, None], offset_on=torch.ones(4, 10, 5, dtype=torch.bool),
+                                 contact=contact, target=np.array([[0.0, 9.0]] * 4))
+    labels, mask, turned, use, solved = face_labels(result, branches=2, window=(1, 0), tail_frames=1, head=HEAD, flight=FLIGHT, turn_scale=0.5)
+    assert solved.lands_in.tolist() == [True, False] and use.tolist() == [1]
+    own = torch.full((10, 5), 0.1)
+    expected = own.clone()
+    expected[5:7, 2:] += torch.as_tensor(solved.turn[0] / 0.5, dtype=torch.float32)
+    assert torch.allclose(labels[1], expected), "the branch's own means, the turn moved on the contact's two steps"
+    assert torch.allclose(labels[2], own), "no turn where the solve does not land in"
+    assert turned[0].tolist() == [False] * 5 + [True, True] + [False] * 3
+    assert mask[1].tolist() == [True] * 8 + [False] * 2, "a solved play up to its contact and the tail"
+    assert mask[0].tolist() == [True] * 8 + [False] * 2 and mask[2].tolist() == [True] * 6 + [False] * 4, "branch 0 of each group"
+    assert not mask[3].any()

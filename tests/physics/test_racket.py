@@ -172,3 +172,29 @@ def test_a_ball_overlapping_the_head_at_the_start_is_hit_only_if_approaching():
                          [[0.0, -10.0, 0.0], [0.0, 10.0, 0.0], [0.0, -1.0, 0.0]], 1 / 120)
     np.testing.assert_array_equal(res.hit, [True, False, False])
     assert res.time_fraction[0] == 0.0 and res.vel[0, 1] > 0
+
+
+def test_the_contact_state_is_reported_and_replays_the_impact():
+    """The hit reports the ball's state just before the impact, the contact normal, the head's point
+    velocity and its orientation then: sphere_impact on them gives the ball's outgoing velocity."""
+    from tennislab.physics.surface import sphere_impact
+
+    dt = 1 / 30
+    q0, q1 = FACING_Y, Rotation.from_euler("z", 40, degrees=True) * FACING_Y
+    c0, c1 = np.array([[0.0, -0.3, 0.0]]), np.array([[0.2, 0.3, 0.0]])
+    p0 = np.array([[0.1, 0.9, 0.0]])
+    v0 = np.array([[0.0, -25.0, 0.0]])
+    res = swept_racket_hit(p0, v0, p0 + v0 * dt, v0, np.zeros((1, 3)), c0, wxyz(q0)[None], c1, wxyz(q1)[None], dt, HEAD, STILL_AIR)
+    assert res.hit[0]
+    s = res.time_fraction[0]
+    np.testing.assert_allclose(res.ball_pos_in[0], p0[0] + v0[0] * s * dt, atol=1e-6)
+    np.testing.assert_allclose(res.ball_vel_in[0], v0[0], atol=1e-6)
+    want = Rotation.from_rotvec(s * (q1 * q0.inv()).as_rotvec()) * q0
+    got = Rotation.from_quat(np.concatenate([res.head_quat[0, 1:], res.head_quat[0, :1]]))
+    assert (got.inv() * want).magnitude() < 1e-6, "orientation at contact: a constant-rate turn from q0 to q1"
+    face = want.apply([0.0, 0.0, 1.0])
+    assert abs(abs(np.dot(res.normal[0], face)) - 1.0) < 1e-9, "a face hit's normal is the face's"
+    vel, _, _ = sphere_impact(res.ball_vel_in, np.zeros((1, 3)), res.normal, res.head_vel, HEAD.restitution, HEAD.friction, 0.0,
+                              STILL_AIR, HEAD.effective_mass_kg)
+    np.testing.assert_allclose(vel[0], res.vel[0], atol=1e-6)
+    assert np.isnan(hit_still_head([[1.0, 1.0, 0.0]], [[0.0, -60.0, 0.0]], dt).normal).all(), "no hit: NaN"

@@ -8,7 +8,7 @@ from rsl_rl.env import VecEnv
 from tensordict import TensorDict
 
 from tennislab.errors import UserError
-from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_policy, lineage_samples, load_actor, read_checkpoint
+from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, export_policy, lineage_samples, load_actor, read_checkpoint, widen_actions
 from tennislab.rl.vecenv import POLICY_GROUP, RslVecEnv, policy_observation
 
 
@@ -31,7 +31,7 @@ class PointTask:
         terminated = self.x.norm(dim=-1) > 4.0
         truncated = ~terminated & (self.episode_length_buf >= self.max_episode_length)
         done = terminated | truncated
-        self.x[done] = torch.randn(int(done.sum()), self.num_actions, generator=self.generator)
+        self.x[done] = torch.randn(int(done.sum()), self.x.shape[1], generator=self.generator)
         self.episode_length_buf[done] = 0
         return self.observe(), reward, terminated, truncated, {"terms": {"reward": reward}}
 
@@ -132,3 +132,33 @@ def test_a_fixed_schedule_resumes_at_the_configured_learning_rate(tmp_path):
     slower.load(tmp_path / "run")
     assert slower.alg.learning_rate == 1e-4
     assert all(group["lr"] == 1e-4 for group in slower.alg.optimizer.param_groups)
+
+
+def test_widened_actions_start_at_zero_and_leave_the_old_ones_as_they_were(tmp_path):
+    trainer = Trainer(RslVecEnv(PointTask()), SMALL, tmp_path)
+    trainer.train(2, show_progress=False)
+    state = read_checkpoint(tmp_path / LATEST)
+    wide = widen_actions(state, 2)
+    assert wide["num_actions"] == 5 and "optimizer_state_dict" not in wide
+    more = Trainer(RslVecEnv(WideTask()), SMALL, tmp_path / "wide")
+    more.load(tmp_path / LATEST, weights_only=True, state=wide)
+    obs = policy_observation(torch.randn(7, 3))
+    trainer.alg.eval_mode()
+    more.alg.eval_mode()
+    out = more.alg.actor(obs)
+    assert torch.allclose(out[:, :3], trainer.alg.actor(obs)) and torch.equal(out[:, 3:], torch.zeros(7, 2))
+    std = wide["actor_state_dict"]["distribution.std_param"]
+    assert torch.equal(std[3:], std[1:3]), "the new actions explore like the last old ones"
+    with pytest.raises(UserError, match="actions"):
+        more.load(tmp_path / LATEST, weights_only=True)
+
+
+class WideTask(PointTask):
+    """PointTask's observations with two more (ignored) actions."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.num_actions = 5
+
+    def step(self, actions):
+        return super().step(actions[:, :3])
