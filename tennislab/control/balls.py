@@ -127,9 +127,24 @@ class BallRound:
             table.columns[k][mask] = v
 
     def finish(self, mask: np.ndarray) -> None:
-        """Close the shots of `mask` (the rows of launched balls are kept)."""
+        """Close the shots of `mask` (the rows of launched balls are kept). A return still in the
+        air is flown to its first bounce first (nothing else can touch it), so that its shot is
+        scored where it lands, not cut short by the next launch or the episode's end."""
+        self._land_in_flight(mask)
         self._close(self.pending, mask)
         self._close(self.shots, mask)
+
+    def _land_in_flight(self, mask: np.ndarray) -> None:
+        own = mask & (self.state == HIT) & np.isnan(self.shots["bounce"][:, 0])
+        waiting = mask & (self.pending["launch_frame"] >= 0) & np.isnan(self.pending["bounce"][:, 0])
+        rows = np.flatnonzero(own | waiting)
+        if not len(rows):
+            return
+        shot = forecast_shot(self.pos[rows], self.vel[rows], self.spin[rows], self.estimate_flight, horizon_s=5.0, chunk_s=0.1)
+        landed = rows[shot.bounced]
+        where = shot.bounce_pos[shot.bounced, :2]
+        self._land(self.shots, landed[own[landed]], where[own[landed]])
+        self._land(self.pending, landed[waiting[landed]], where[waiting[landed]])
 
     def _open(self, mask: np.ndarray, target: np.ndarray, target_topspin: np.ndarray, root_xy: np.ndarray,
               session: np.ndarray, hitter: np.ndarray | int) -> None:

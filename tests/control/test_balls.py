@@ -88,3 +88,22 @@ def test_spin_rps_sign_follows_the_flight_direction():
     top = np.array([[-2 * np.pi * 10, 0.0, 0.0], [2 * np.pi * 10, 0.0, 0.0]])
     assert np.allclose(spin_rps(vel, top), [10.0, 10.0])
     assert np.allclose(spin_rps(vel, -top), [-10.0, -10.0])
+
+
+def test_a_return_still_in_the_air_at_the_next_launch_is_scored_where_it_lands():
+    """A new launch (or the episode's end) closes the shot: a return that has not bounced yet is
+    flown on to its first bounce, exactly where it would have come down."""
+    launch = (np.array([True]), np.array([[0.0, -8.0, 1.0]]), np.array([[0.0, -25.0, 0.0]]), np.zeros((1, 3)), np.array([[0.0, 9.0]]),
+              np.array([True]), np.array([[0.0, -12.5]]), np.array([0]))
+    full, cut = _round(), _round()
+    for balls in (full, cut):
+        balls.launch(*launch)
+    _fly(full, 360 * 3, np.array([0.0, -11.0, 1.0]))
+    _fly(cut, 90, np.array([0.0, -11.0, 1.0]))
+    assert cut.shots["hit"][0] and np.isnan(cut.shots["bounce"][0]).all(), "a quarter second on, the return is still flying"
+    cut.launch(*launch)
+    full.finish(np.array([True]))
+    landed, flown = full.take_finished(), cut.take_finished()
+    assert len(flown) == 1 and np.isfinite(flown["bounce"][0]).all()
+    assert np.allclose(flown["bounce"][0], landed["bounce"][0], atol=0.05), "where the return came down when it flew on"
+    assert flown["bounce_in"][0] == landed["bounce_in"][0]

@@ -197,6 +197,10 @@ def test_refine_can_give_a_policy_racket_turn_actions_that_start_at_zero(tiny_ch
     again = run(dataclasses.replace(args, policy=args.out / "latest.pt", out=tmp_path / "again"))
     assert again["rounds"][0]["groups"] == 3, "a policy that has the turn keeps it"
     assert Controller.load(tmp_path / "again" / "latest.pt").act(obs).shape == (4, 38)
+    with pytest.raises(UserError, match="racket-turn"):
+        run(dataclasses.replace(args, out=tmp_path / "face", racket_turn=False, labels="face"))
+    with pytest.raises(UserError, match="face_window"):
+        dataclasses.replace(args, face_window=(-1, 0))
 
 
 def test_face_labels_turn_the_racket_only_around_contacts_whose_solve_lands_in():
