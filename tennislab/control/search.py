@@ -114,7 +114,9 @@ class RefineArgs:
     """face labels: the solved turn labels the steps from this many before the contact step to this
     many after it. (1, 0) are the two poses the contact falls between; a turn from 4 steps before
     changes what the policy sees and it swings otherwise (measured on rh1's kinematic contacts:
-    a solved turn replayed over (1, 0) kept 58 of 64 hits and landed 28 in, over (4, 2) 48 and 14)"""
+    a solved turn replayed over (1, 0) kept 58 of 64 hits and landed 28 in, over (4, 2) 48 and 14).
+    In the physics world the tracker needs the lead: over (1, 0) 38 of 38 hits and 6 in, over
+    (4, 0) 34 and 14, over (8, 0) 28 and 8"""
     step: float = 1.0
     """gradient labels: how far the means move, as a share of the rank-weighted mean offset"""
     tail_frames: int = 6
@@ -434,22 +436,22 @@ def run(args: RefineArgs) -> dict:
                  "improved_groups": int(chosen.improved.sum()), "searched_rows": int(chosen.searched.sum())}
         if args.labels in ("gradient", "face"):
             data = LabelledStates()
+            turned = None
             if args.labels == "gradient":
                 labels, mask, move = gradient_labels(result, args.branches, args.step, args.tail_frames, args.score)
                 stats["mean_move"] = float(np.linalg.norm(move, axis=1).mean())
-                fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
             else:
                 balls = trainer.env.task.balls
-                labels, mask, turned, use, solved = face_labels(result, args.branches, args.face_window, args.tail_frames, balls.head,
-                                                                balls.estimate_flight, controller.task.character.racket_turn_scale)
+                labels, mask, turned_steps, use, solved = face_labels(result, args.branches, args.face_window, args.tail_frames, balls.head,
+                                                                      balls.estimate_flight, controller.task.character.racket_turn_scale)
                 stats |= {"contacts": int(result.hit.sum()), "solved_in": int(solved.lands_in.sum()),
                           "median_solved_turn_deg": median_finite(np.degrees(np.linalg.norm(solved.turn[solved.lands_in], axis=1)))}
-                fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
-                again = torch.zeros_like(torch.as_tensor(mask))
-                again[torch.as_tensor(use)] = turned
-                for _ in range(args.face_weight - 1):
-                    fresh = torch.cat([fresh, torch.zeros(int(again.sum()), dtype=torch.bool)])
-                    data.add(played, labels, again, held, ppo.gamma)
+                turned = torch.zeros(mask.shape, dtype=torch.bool)
+                turned[torch.as_tensor(use)] = turned_steps
+            fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
+            for _ in range(args.face_weight - 1 if turned is not None else 0):  # the turned steps count face_weight times
+                data.add(played, labels, turned, held, ppo.gamma)
+                fresh = torch.cat([fresh, torch.zeros(int(turned.sum()), dtype=torch.bool)])
             stats |= {"labelled_rows": int(mask.sum()), "fitted_rows": len(data.held_out), "fit": clone(trainer, data, args, args.epochs, fresh)}
         else:
             new_rows = kept.add(played, result.actions, torch.as_tensor(chosen.searched), held, ppo.gamma)
