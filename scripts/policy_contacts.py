@@ -26,11 +26,10 @@ import numpy as np
 import torch
 
 from tennislab.control.env import TennisEnv
+from tennislab.control.face import return_shot
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import protocol_task
 from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_to_matrix
-from tennislab.physics.forecast import forecast_shot
-from tennislab.physics.surface import sphere_impact
 
 
 def _quantiles(x: np.ndarray) -> dict:
@@ -83,9 +82,7 @@ def main() -> None:
     head, flight = env.balls.head, env.balls.estimate_flight
 
     def lands_in(normals: np.ndarray) -> np.ndarray:
-        vel, spin, _ = sphere_impact(c["ball_vel"], c["ball_spin"], normals, c["head_vel"], head.restitution, head.friction, 0.0,
-                                     flight.params, head.effective_mass_kg)
-        return forecast_shot(c["ball_pos"], vel, spin, flight, target_side=np.ones(m, int), horizon_s=3.0, chunk_s=0.1).lands_in
+        return return_shot(c, normals, np.ones(m, int), head, flight).lands_in
 
     shaft = c["shaft"] / np.linalg.norm(c["shaft"], axis=1, keepdims=True)
     across = np.cross(normal, shaft)

@@ -20,7 +20,7 @@ import torch
 from tennislab.court.geometry import in_singles
 from tennislab.eval.record import ShotTable
 from tennislab.kinematics.rotations import quat_slerp
-from tennislab.physics.forecast import forecast_shot
+from tennislab.physics.forecast import ShotForecast, forecast_shot
 from tennislab.physics.racket import RacketHead, swept_racket_hit
 from tennislab.physics.world import BOUNCE, BallFlight
 
@@ -60,6 +60,12 @@ def spin_rps(vel: np.ndarray, spin: np.ndarray) -> np.ndarray:
 ESTIMATE_HZ = 120.0
 """RK4 rate of the bounce estimate at contact: within 1e-9 m of 1 kHz over a groundstroke's flight
 (tennislab.sim.world.ball_flight), for a ninth of the cost"""
+
+
+def forecast_returns(pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, flight: BallFlight, side: np.ndarray) -> ShotForecast:
+    """The eq. 9 estimate of returned balls (N,) just after contact: their flight to the first
+    bounce, 3 s at most, judged in half `side` (+1 far)."""
+    return forecast_shot(pos, vel, spin, flight, target_side=side, horizon_s=3.0, chunk_s=0.1)
 
 
 CONTACT_KEYS = ("ball_pos", "ball_vel", "ball_spin", "normal", "head_vel", "head_quat")
@@ -270,8 +276,7 @@ class BallRound:
         """At contact: where the returned balls of `mask` will bounce (the eq. 9 estimate) and their spin."""
         if not mask.any():
             return
-        shot = forecast_shot(self.pos[mask], self.vel[mask], self.spin[mask], self.estimate_flight,
-                             target_side=-self.side[mask], horizon_s=3.0, chunk_s=0.1)
+        shot = forecast_returns(self.pos[mask], self.vel[mask], self.spin[mask], self.estimate_flight, -self.side[mask])
         self.estimated_bounce[mask] = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
         self.estimated_in[mask] = shot.lands_in
         self.estimated_topspin[mask] = spin_sign(self.vel[mask], self.spin[mask]) > 0

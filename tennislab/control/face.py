@@ -11,7 +11,7 @@ on (`tennislab control refine --labels face`).
 The solve tilts the contact normal by two small angles and takes Newton steps on the return's
 estimated bounce point, each bounce estimated with the same impact (`surface.sphere_impact`: the
 head's restitution, friction and effective mass, the head's velocity at the contact point) and
-flight forecast (`physics.forecast.forecast_shot`) the tennis environment scores returns with.
+flight forecast (`balls.forecast_returns`) the tennis environment scores returns with.
 """
 
 from __future__ import annotations
@@ -22,8 +22,9 @@ import math
 import numpy as np
 import torch
 
+from tennislab.control.balls import forecast_returns
 from tennislab.kinematics.rotations import quat_apply, quat_conjugate
-from tennislab.physics.forecast import forecast_shot
+from tennislab.physics.forecast import ShotForecast
 from tennislab.physics.racket import RacketHead
 from tennislab.physics.surface import sphere_impact
 from tennislab.physics.world import BallFlight
@@ -51,6 +52,14 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
+def return_shot(contact: dict[str, np.ndarray], normals: np.ndarray, side: np.ndarray, head: RacketHead, flight: BallFlight) -> ShotForecast:
+    """Where the returns of M contacts go if the ball meets face `normals` (M, 3) instead: the
+    swept test's impact and the environment's bounce estimate, in half `side` (M,; +1 far)."""
+    vel, spin, _ = sphere_impact(contact["ball_vel"], contact["ball_spin"], normals, contact["head_vel"], head.restitution, head.friction,
+                                 0.0, flight.params, head.effective_mass_kg)
+    return forecast_returns(contact["ball_pos"], vel, spin, flight, side)
+
+
 def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.ndarray, head: RacketHead, flight: BallFlight,
                 cfg: FaceSolve = FaceSolve()) -> SolvedTurns:
     """For M contacts (`BallRound.contact` rows: the ball just before the impact, the contact
@@ -68,9 +77,7 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
 
     def bounce(ab: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray]:
         rows = np.tile(np.arange(m), reps)
-        vel, spin, _ = sphere_impact(contact["ball_vel"][rows], contact["ball_spin"][rows], faces(ab, rows), contact["head_vel"][rows],
-                                     head.restitution, head.friction, 0.0, flight.params, head.effective_mass_kg)
-        shot = forecast_shot(contact["ball_pos"][rows], vel, spin, flight, target_side=side[rows], horizon_s=3.0, chunk_s=0.1)
+        shot = return_shot({k: v[rows] for k, v in contact.items()}, faces(ab, rows), side[rows], head, flight)
         where = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
         return where.reshape(reps, m, 2), shot.lands_in.reshape(reps, m)
 

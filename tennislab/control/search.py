@@ -332,27 +332,28 @@ def gradient_labels(result: Branches, branches: int, step: float, tail_frames: i
 
 
 def face_labels(result: Branches, branches: int, window: tuple[int, int], tail_frames: int, head: RacketHead, flight: BallFlight,
-                turn_scale: float) -> tuple[torch.Tensor, np.ndarray, torch.Tensor, np.ndarray, SolvedTurns]:
+                turn_scale: float) -> tuple[torch.Tensor, np.ndarray, torch.Tensor, SolvedTurns]:
     """The policy's own means on every play, with the racket turn of the steps from window[0]
     before each contact to window[1] after it moved by the turn solved at that contact where the
     solve lands the return in (`face.solve_turns`; the returns go to the far half, +y). Labelled:
     those plays up to their contact plus `tail_frames`, and branch 0 of every group up to its
-    contact or hitting point plus tail. Returns the (N, T, A) labels, the (N, T) mask, the (U, T)
-    turned steps of the U plays `use` whose turn was changed, and the solve of every hit."""
+    contact or hitting point plus tail. Returns the (N, T, A) labels, the (N, T) mask, the (N, T)
+    steps whose turn was changed, and the solve of every hit."""
     n, steps, _ = result.actions.shape
     own = result.actions - result.offsets[:, None] * result.offset_on
     rows = np.flatnonzero(result.hit)
     solved = solve_turns({k: v[rows] for k, v in result.contact.items()}, result.target[rows], np.ones(len(rows), int), head, flight)
     use = rows[solved.lands_in]
     t = np.arange(steps)[None]
-    near = torch.as_tensor((t >= result.hit_step[use, None] - window[0]) & (t <= result.hit_step[use, None] + window[1]))
+    turned = torch.zeros(n, steps, dtype=torch.bool)
+    turned[use] = torch.as_tensor((t >= result.hit_step[use, None] - window[0]) & (t <= result.hit_step[use, None] + window[1]))
     labels = own.clone()
     delta = torch.as_tensor(solved.turn[solved.lands_in] / turn_scale, dtype=labels.dtype)
-    labels[use, :, -NUM_RACKET_TURN:] += delta[:, None] * near[..., None]
+    labels[use, :, -NUM_RACKET_TURN:] += delta[:, None] * turned[use][..., None]
     first = np.arange(n // branches) * branches
     last = np.where(result.hit[first], result.hit_step[first], result.hitting_step[first]) + tail_frames
     mask = steps_through(use, result.hit_step[use] + tail_frames, n, steps) | steps_through(first, last, n, steps)
-    return labels, mask, near, use, solved
+    return labels, mask, turned, solved
 
 
 def median_finite(values: np.ndarray) -> float | None:
@@ -442,12 +443,10 @@ def run(args: RefineArgs) -> dict:
                 stats["mean_move"] = float(np.linalg.norm(move, axis=1).mean())
             else:
                 balls = trainer.env.task.balls
-                labels, mask, turned_steps, use, solved = face_labels(result, args.branches, args.face_window, args.tail_frames, balls.head,
-                                                                      balls.estimate_flight, controller.task.character.racket_turn_scale)
+                labels, mask, turned, solved = face_labels(result, args.branches, args.face_window, args.tail_frames, balls.head,
+                                                           balls.estimate_flight, controller.task.character.racket_turn_scale)
                 stats |= {"contacts": int(result.hit.sum()), "solved_in": int(solved.lands_in.sum()),
                           "median_solved_turn_deg": median_finite(np.degrees(np.linalg.norm(solved.turn[solved.lands_in], axis=1)))}
-                turned = torch.zeros(mask.shape, dtype=torch.bool)
-                turned[torch.as_tensor(use)] = turned_steps
             fresh = data.add(played, labels, torch.as_tensor(mask), held, ppo.gamma)
             for _ in range(args.face_weight - 1 if turned is not None else 0):  # the turned steps count face_weight times
                 data.add(played, labels, turned, held, ppo.gamma)

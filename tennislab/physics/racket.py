@@ -27,7 +27,7 @@ import numpy as np
 import torch
 
 from tennislab.kinematics.rotations import (
-    axis_angle_to_quat, matrix_to_quat, quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle, quat_to_matrix,
+    axis_angle_to_quat, quat_conjugate, quat_multiply, quat_normalize, quat_to_axis_angle, quat_to_matrix,
 )
 from tennislab.physics.ball import MIN_SUBSTEP_HZ, BallParams, HermitePath, rk4_step, substeps_for
 from tennislab.physics.surface import sphere_impact
@@ -123,12 +123,13 @@ class _HeadMotion:
         self.dc = c1 - c0
         q0 = quat_normalize(torch.from_numpy(np.asarray(q0, dtype=np.float64)))
         q_rel = quat_multiply(quat_normalize(torch.from_numpy(np.asarray(q1, dtype=np.float64))), quat_conjugate(q0))
+        self.q0 = q0.numpy()
         self.rot0 = quat_to_matrix(q0).numpy()  # head frame -> world at the step's start
         self.rotvec = quat_to_axis_angle(q_rel).numpy()  # world frame, over the whole step
 
     def subset(self, idx: np.ndarray) -> "_HeadMotion":
         sub = object.__new__(_HeadMotion)
-        sub.c0, sub.dc, sub.rot0, sub.rotvec = self.c0[idx], self.dc[idx], self.rot0[idx], self.rotvec[idx]
+        sub.c0, sub.dc, sub.q0, sub.rot0, sub.rotvec = self.c0[idx], self.dc[idx], self.q0[idx], self.rot0[idx], self.rotvec[idx]
         return sub
 
     def centre(self, s: np.ndarray) -> np.ndarray:
@@ -137,7 +138,7 @@ class _HeadMotion:
     def quat(self, s: np.ndarray) -> np.ndarray:
         """(N, 4) wxyz orientations at fractions s."""
         turn = axis_angle_to_quat(torch.from_numpy(s[:, None] * self.rotvec))
-        return quat_multiply(turn, matrix_to_quat(torch.from_numpy(self.rot0))).numpy()
+        return quat_multiply(turn, torch.from_numpy(self.q0)).numpy()
 
     def to_local(self, s: np.ndarray, world_vec: np.ndarray) -> np.ndarray:
         return np.einsum("nji,nj->ni", self.rot0, _rotate(world_vec, self.rotvec, -s))

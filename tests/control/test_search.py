@@ -214,14 +214,14 @@ def test_face_labels_turn_the_racket_only_around_contacts_whose_solve_lands_in()
                                 offsets=offsets, hitting_step=[6, 6, 5, 5])
     result = dataclasses.replace(result, actions=torch.full((4, 10, 5), 0.1) + offsets[:, None], offset_on=torch.ones(4, 10, 5, dtype=torch.bool),
                                  contact=contact, target=np.array([[0.0, 9.0]] * 4))
-    labels, mask, turned, use, solved = face_labels(result, branches=2, window=(1, 0), tail_frames=1, head=HEAD, flight=FLIGHT, turn_scale=0.5)
-    assert solved.lands_in.tolist() == [True, False] and use.tolist() == [1]
+    labels, mask, turned, solved = face_labels(result, branches=2, window=(1, 0), tail_frames=1, head=HEAD, flight=FLIGHT, turn_scale=0.5)
+    assert solved.lands_in.tolist() == [True, False] and np.flatnonzero(turned.any(1)).tolist() == [1]
     own = torch.full((10, 5), 0.1)
     expected = own.clone()
     expected[5:7, 2:] += torch.as_tensor(solved.turn[0] / 0.5, dtype=torch.float32)
     assert torch.allclose(labels[1], expected), "the branch's own means, the turn moved on the contact's two steps"
     assert torch.allclose(labels[2], own), "no turn where the solve does not land in"
-    assert turned[0].tolist() == [False] * 5 + [True, True] + [False] * 3
+    assert turned[1].tolist() == [False] * 5 + [True, True] + [False] * 3
     assert mask[1].tolist() == [True] * 8 + [False] * 2, "a solved play up to its contact and the tail"
     assert mask[0].tolist() == [True] * 8 + [False] * 2 and mask[2].tolist() == [True] * 6 + [False] * 4, "branch 0 of each group"
     assert not mask[3].any()
