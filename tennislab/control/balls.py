@@ -21,7 +21,7 @@ from tennislab.court.geometry import in_singles
 from tennislab.eval.record import ShotTable
 from tennislab.kinematics.rotations import quat_slerp
 from tennislab.physics.forecast import ShotForecast, forecast_shot
-from tennislab.physics.racket import RacketHead, swept_racket_hit
+from tennislab.physics.racket import RacketHead, RacketHit, swept_racket_hit
 from tennislab.physics.world import BOUNCE, BallFlight
 
 INCOMING, HIT, MISSED, IDLE = 0, 1, 2, 3
@@ -69,6 +69,12 @@ def forecast_returns(pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, flight:
 
 
 CONTACT_KEYS = ("ball_pos", "ball_vel", "ball_spin", "normal", "head_vel", "head_quat")
+
+
+def _contact_of(hit: RacketHit, spin_in: np.ndarray) -> dict[str, np.ndarray]:
+    """The `BallRound.contact` entries of hits (their balls' spin before the impact given)."""
+    return {"ball_pos": hit.ball_pos_in, "ball_vel": hit.ball_vel_in, "ball_spin": spin_in, "normal": hit.normal,
+            "head_vel": hit.head_vel, "head_quat": hit.head_quat}
 
 
 def swept_heads(c0, q0, c1, q1, substeps: int) -> tuple[np.ndarray, np.ndarray]:
@@ -208,16 +214,10 @@ class BallRound:
             return hit_now
         p0, v0, w0 = self.pos[active], self.vel[active], self.spin[active]
         p1, v1, w1, events = self.flight.step(p0, v0, w0, dt)
-        incoming = self.state[active] == INCOMING
-        near = incoming & (np.linalg.norm(p0 - head0[0][active], axis=1) < self.rules.near_head_m)
         s = self.shots.columns
-        if near.any():
-            rows = np.nonzero(near)[0]
-            idx = active[rows]
-            hit = swept_racket_hit(p0[rows], v0[rows], p1[rows], v1[rows], w0[rows], head0[0][idx], head0[1][idx],
-                                   head1[0][idx], head1[1][idx], dt, self.head, self.flight.params)
-            got = rows[hit.hit]
-            p1[got], v1[got], w1[got] = hit.pos[hit.hit], hit.vel[hit.hit], hit.spin[hit.hit]
+        got, hit = self._touch(active, p0, v0, p1, v1, w0, head0, head1, dt)
+        if len(got):
+            p1[got], v1[got], w1[got] = hit.pos, hit.vel, hit.spin
             h_idx = active[got]
             hit_now[h_idx] = True
             s["hit"][h_idx] = True
@@ -225,11 +225,9 @@ class BallRound:
             s["out_speed"][h_idx] = np.linalg.norm(v1[got], axis=1)
             s["out_spin_rps"][h_idx] = spin_rps(v1[got], w1[got])
             s["stroke"][h_idx] = stroke[h_idx]
-            s["reaction_distance"][h_idx] = np.linalg.norm(hit.contact_point[hit.hit][:, :2] - self.launch_root[h_idx], axis=1)
-            for key, value in (("ball_pos", hit.ball_pos_in), ("ball_vel", hit.ball_vel_in), ("normal", hit.normal),
-                               ("head_vel", hit.head_vel), ("head_quat", hit.head_quat)):
-                self.contact[key][h_idx] = value[hit.hit]
-            self.contact["ball_spin"][h_idx] = w0[got]
+            s["reaction_distance"][h_idx] = np.linalg.norm(hit.contact_point[:, :2] - self.launch_root[h_idx], axis=1)
+            for key, value in _contact_of(hit, w0[got]).items():
+                self.contact[key][h_idx] = value
         t_b, p_b = events.first(BOUNCE, len(active))
         bounced = ~np.isnan(t_b)
         if bounced.any():
@@ -254,6 +252,43 @@ class BallRound:
         self.linger_s[lingering] += dt
         self.state[lingering & (self.linger_s > self.rules.linger_s)] = IDLE
         return hit_now
+
+    def _touch(self, rows: np.ndarray, p0, v0, p1, v1, w0, head0, head1, dt: float) -> tuple[np.ndarray, RacketHit | None]:
+        """The swept test of the incoming balls among `rows` (ball states (len(rows), 3) over one
+        step, heads (N, ...) at its ends): which of the given positions hit, and those hits."""
+        near = (self.state[rows] == INCOMING) & (np.linalg.norm(p0 - head0[0][rows], axis=1) < self.rules.near_head_m)
+        at = np.flatnonzero(near)
+        if not len(at):
+            return at, None
+        idx = rows[at]
+        hit = swept_racket_hit(p0[at], v0[at], p1[at], v1[at], w0[at], head0[0][idx], head0[1][idx],
+                               head1[0][idx], head1[1][idx], dt, self.head, self.flight.params)
+        return at[hit.hit], RacketHit(**{f.name: getattr(hit, f.name)[hit.hit] for f in dataclasses.fields(RacketHit)})
+
+    def probe(self, centres: np.ndarray, quats: np.ndarray, dt: float) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray]:
+        """Which incoming balls the racket head swept through this frame's poses (as `fly_frame`
+        takes them) would meet, the contact each would have (`contact` rows, NaN where none) and
+        when (the fraction of the frame), changing nothing: what a face aimed before the frame is
+        played needs."""
+        contact = {key: np.full_like(value, np.nan) for key, value in self.contact.items()}
+        will_hit = np.zeros(self.n, bool)
+        when = np.full(self.n, np.nan)
+        rows = np.flatnonzero(self.state == INCOMING)
+        pos, vel, spin = self.pos[rows], self.vel[rows], self.spin[rows]
+        for i in range(len(centres) - 1):
+            if not len(rows):
+                break
+            p1, v1, w1, _ = self.flight.step(pos, vel, spin, dt)
+            got, hit = self._touch(rows, pos, vel, p1, v1, spin, (centres[i], quats[i]), (centres[i + 1], quats[i + 1]), dt)
+            if len(got):
+                will_hit[rows[got]] = True
+                when[rows[got]] = (i + hit.time_fraction) / (len(centres) - 1)
+                for key, value in _contact_of(hit, spin[got]).items():
+                    contact[key][rows[got]] = value
+            left = np.ones(len(rows), bool)
+            left[got] = False
+            rows, pos, vel, spin = rows[left], p1[left], v1[left], w1[left]
+        return will_hit, contact, when
 
     def fly_frame(self, centres: np.ndarray, quats: np.ndarray, dt: float, root_xy: np.ndarray, stroke: np.ndarray) -> np.ndarray:
         """One control frame: a physics step between each consecutive pair of the head poses

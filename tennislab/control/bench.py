@@ -2,8 +2,10 @@
 
 One run times environment steps of the tennis task (zero actions, batched) in the kinematic
 world (MVAE pose + forward kinematics + ball) and in the physics world (the same plus the
-low-level policy and MuJoCo simulation of the body), at 120 Hz and 360 Hz ball/contact rates;
-the figure is policy samples per second and the ratio to the physics world.
+low-level policy and MuJoCo simulation of the body), at 120 Hz and 360 Hz ball/contact rates,
+and the kinematic world with the face aim (`control.face.aim_faces`: its probe of the frame
+ahead runs on every frame with a ball in play); the figure is policy samples per second and the
+ratio to the physics world.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import dataclasses
 import torch
 
 from tennislab.benchmark import compare, report
+from tennislab.control.character import CharacterConfig, ConstraintConfig
 from tennislab.control.env import TennisEnv, stage_task
 from tennislab.control.train import embedding_path
 from tennislab.embedding.rollout import MotionEmbedding
@@ -48,6 +51,7 @@ def run(args: BenchArgs) -> dict:
         "physics world (low-level policy + MuJoCo body at 120 Hz), ball at 360 Hz": (stepper(world="physics"), work),
         "kinematic world, ball at 360 Hz": (stepper(), work),
         "kinematic world, ball at 120 Hz": (stepper(physics_hz=120), work),
+        "kinematic world with the face aim, ball at 360 Hz": (stepper(character=CharacterConfig(constraints=ConstraintConfig(aim_face=True))), work),
     }, unit="samples", rounds=args.rounds)
     return report(f"tennis task steps, {args.num_envs} environments", timings, as_json=args.json,
                   extra={"num_envs": args.num_envs, "steps_per_call": args.steps, "threads": args.threads})

@@ -57,6 +57,10 @@ class ConstraintConfig:
     look_at_ball: bool = True
     max_look_deg: float = 70.0
     """the head and neck turn toward the ball by at most this much in all"""
+    aim_face: bool = False
+    """beyond the paper: on the frame the racket meets the ball, turn it about its head centre so
+    the return goes toward its target (`tennislab.control.face.aim_faces`, solved on the task's own
+    impact and bounce estimate, on the frame the target swing meets it in the physics world)"""
     two_hand_grip: bool = True
     """two-handed players: the free hand goes onto the handle by IK of its arm"""
     grip_reach_m: float = 0.35
@@ -156,6 +160,10 @@ class KinematicCharacter:
         start = embedding.start_poses[:1].expand(num, -1).clone()
         self.rollout = Rollout(embedding, start, decode_poses=True)
         self.frame: Optional[CharacterFrame] = None
+        self._stepped: Optional[tuple] = None
+        """the last step's pose before the constraints"""
+        self.previous: Optional[CharacterFrame] = None
+        """the frame before the last step's"""
         self.reset(torch.arange(num), start)
 
     # -- reset ------------------------------------------------------------------------------------
@@ -167,7 +175,7 @@ class KinematicCharacter:
         self.rollout.condition[envs] = self.embedding.normalizer.normalize(start.float())
         self.rollout.root[envs] = start[:, :3].float()
         root, rotations = features_to_pose(start.float(), None, self.fps)
-        frame = self._finish(root, rotations, torch.zeros(len(envs)), start.float(), None)
+        frame = self._finish(root, rotations, torch.zeros(len(envs)), start.float(), None, None)
         if self.frame is None:
             self.frame = CharacterFrame(*(v.expand(self.num, *v.shape[1:]).clone() for v in dataclasses.astuple(frame)))
         else:
@@ -186,7 +194,21 @@ class KinematicCharacter:
         rotations = self.apply_corrections(decoded.rotations, corrections[:, :NUM_CORRECTIONS])
         if self.cfg.racket_turn:
             rotations = self.turn_racket(decoded.root_pos, rotations, corrections[:, NUM_CORRECTIONS:] * self.cfg.racket_turn_scale)
-        self.frame = self._finish(decoded.root_pos, rotations, decoded.phase, None, ball_pos)
+        self._stepped = (decoded.root_pos, rotations, decoded.phase, ball_pos)
+        self.previous = self.frame
+        self.frame = self._finish(decoded.root_pos, rotations, decoded.phase, None, ball_pos, self.previous)
+        return self.frame
+
+    @torch.no_grad()
+    def turn_stepped_racket(self, turn: Tensor) -> CharacterFrame:
+        """The frame of the last `step` again with each racket also turned by rotation vector turn
+        (N, 3) in its head frame, about its head centre (`turn_racket`; zero rows stay as they
+        were), the constraints applied after it (the free hand follows the turned handle). Each
+        call starts from the step's own frame, so a turn can be tried and taken back."""
+        if self._stepped is None:
+            raise RuntimeError("turn_stepped_racket needs a step first")
+        root, rotations, phase, ball_pos = self._stepped
+        self.frame = self._finish(root, self.turn_racket(root, rotations, turn), phase, None, ball_pos, self.previous)
         return self.frame
 
     def apply_corrections(self, rotations: Tensor, corrections: Tensor) -> Tensor:
@@ -234,7 +256,7 @@ class KinematicCharacter:
         return torch.maximum(torch.minimum(angles, self.correction_hi), self.correction_lo)
 
     def _finish(self, root: Tensor, rotations: Tensor, phase: Tensor, features: Optional[Tensor],
-                ball_pos: Optional[Tensor]) -> CharacterFrame:
+                ball_pos: Optional[Tensor], previous: Optional[CharacterFrame]) -> CharacterFrame:
         cons = self.cfg.constraints
         positions, world = forward_kinematics(root, rotations, self.offsets)
         # The constraints change only the head's chain or the free arm's: refresh just those joints.
@@ -248,7 +270,7 @@ class KinematicCharacter:
                 rotations = rotations.clone()
                 rotations[near] = two_bone_ik(rotations[near], positions[near], world[near], handle[near], self.free_arm)
                 positions, world = self._refresh(rotations, positions, world, self.free_arm + (self.free_arm[2] + 2,))
-        return self._frame(root, rotations, positions, world, phase, features, self.frame)
+        return self._frame(root, rotations, positions, world, phase, features, previous)
 
     def body_frame(self, root: Tensor, rotations: Tensor, phase: Tensor, previous: Optional[CharacterFrame]) -> CharacterFrame:
         """The frame of a given pose of this body (the simulated character's, in the physics

@@ -32,6 +32,7 @@ import torch
 
 from tennislab.control.balls import INCOMING, BallRound, BallRules, swept_heads
 from tennislab.control.character import CharacterConfig, CharacterFrame, KinematicCharacter
+from tennislab.control.face import aim_faces, sweep_ahead
 from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
@@ -188,6 +189,8 @@ class TennisEnv:
         self.target = np.zeros((n, 2))
         self.target_topspin = np.ones(n, bool)
         self.prev_racket = torch.zeros(n, 3)
+        self.face_turn = np.zeros((n, 3))
+        """the face aim's racket turn on the last frame (`face.aim_faces`)"""
         self.sim_seconds = 0.0
         self._recording: Optional[dict] = None
         self._reset(np.ones(n, bool))
@@ -225,6 +228,7 @@ class TennisEnv:
             self.body.reset(mask)
         self.prev_racket[envs] = self.player_frame.racket_centre[envs]
         self.balls.clear(mask)
+        self.face_turn[mask] = 0.0
         self.balls.frame[mask] = 0
         self.episode_length_buf[torch.as_tensor(envs)] = 0
         self.balls_launched[mask] = 0
@@ -291,6 +295,8 @@ class TennisEnv:
         gaze = torch.as_tensor(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan), dtype=torch.float32)
         self.prev_racket = before.racket_centre.clone()
         frame = self.character.step(latent, corrections, gaze)
+        if cfg.character.constraints.aim_face:
+            frame = self._aim_face()
         if self.body is not None:
             frame = self.body.step(frame)
         self._fly(before, frame)
@@ -312,6 +318,19 @@ class TennisEnv:
             self._reset(done)
         self.sim_seconds += time.perf_counter() - t0
         return self.observe(), reward, terminated, truncated, info
+
+    def _aim_face(self) -> CharacterFrame:
+        """The character's frame with the face aim's turns (`face.aim_faces`) applied. They are
+        solved on the character's own swing: the player's in the kinematic world, the target's in
+        the physics world (whose body follows it a little late)."""
+        before = self.character.previous
+
+        def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            after = self.character.turn_stepped_racket(torch.as_tensor(turn, dtype=torch.float32))
+            return sweep_ahead(before.racket_centre, before.racket_quat, after.racket_centre, after.racket_quat, self.substeps)
+
+        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn)
+        return self.character.frame
 
     def _fly(self, before: CharacterFrame, after: CharacterFrame) -> None:
         """The ball's substeps against the racket head swept from `before` to `after`."""

@@ -18,12 +18,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Callable
 
 import numpy as np
 import torch
 
-from tennislab.control.balls import forecast_returns
-from tennislab.kinematics.rotations import quat_apply, quat_conjugate
+from tennislab.control.balls import INCOMING, BallRound, forecast_returns, swept_heads
+from tennislab.kinematics.rotations import quat_apply, quat_conjugate, quat_multiply, quat_normalize
 from tennislab.physics.forecast import ShotForecast
 from tennislab.physics.racket import RacketHead
 from tennislab.physics.surface import sphere_impact
@@ -34,6 +35,8 @@ from tennislab.physics.world import BallFlight
 class FaceSolve:
     max_turn_deg: float = 40.0
     """the largest turn of the face considered"""
+    grid: int = 9
+    """the solve starts from the best of a grid x grid set of turns within max_turn_deg (1: from the face it had)"""
     newton_steps: int = 6
     probe_rad: float = 0.02
     """tilt of the finite-difference probes of the bounce point"""
@@ -60,6 +63,13 @@ def return_shot(contact: dict[str, np.ndarray], normals: np.ndarray, side: np.nd
     return forecast_returns(contact["ball_pos"], vel, spin, flight, side)
 
 
+def _miss_score(points: np.ndarray, lands: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """Ranks returns (..., M): in the court by distance to the target, then out by distance, then
+    those that never bounce."""
+    dist = np.linalg.norm(points - target, axis=-1)
+    return np.where(lands, dist, np.where(np.isfinite(dist), 1e3 + dist, 1e9))
+
+
 def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.ndarray, head: RacketHead, flight: BallFlight,
                 cfg: FaceSolve = FaceSolve()) -> SolvedTurns:
     """For M contacts (`BallRound.contact` rows: the ball just before the impact, the contact
@@ -82,6 +92,15 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
         return where.reshape(reps, m, 2), shot.lands_in.reshape(reps, m)
 
     ab = np.zeros((m, 2))
+    if cfg.grid > 1:
+        # Start each solve from the best face of a grid over the allowed turns: from a face whose
+        # return goes into the net or behind the player, Newton steps find no way into the court.
+        side_ = np.linspace(-limit, limit, cfg.grid)
+        grid = np.stack(np.meshgrid(side_, side_), -1).reshape(-1, 2)
+        grid = grid[np.linalg.norm(grid, axis=1) <= limit * (1 + 1e-9)]
+        points, lands = bounce(np.repeat(grid, m, axis=0), len(grid))
+        ab = grid[_miss_score(points, lands, target).argmin(0)]
+    start = ab.copy()
     probes = np.array([[0.0, 0.0], [cfg.probe_rad, 0.0], [0.0, cfg.probe_rad]])
     for _ in range(cfg.newton_steps):
         points, _ = bounce(np.concatenate([ab + p for p in probes]), len(probes))
@@ -94,7 +113,11 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
         step *= np.minimum(1.0, cfg.max_step_rad / np.maximum(np.linalg.norm(step, axis=1), 1e-12))[:, None]
         ab = ab + step
         ab *= np.minimum(1.0, limit / np.maximum(np.linalg.norm(ab, axis=1), 1e-12))[:, None]
-    where, lands = bounce(ab, 1)
+    ends, lands = bounce(np.concatenate([start, ab]), 2)
+    newton_better = _miss_score(ends, lands, target).argmin(0) == 1
+    ab = np.where(newton_better[:, None], ab, start)
+    where = np.where(newton_better[:, None], ends[1], ends[0])[None]
+    lands = np.where(newton_better, lands[1], lands[0])[None]
     error = np.linalg.norm(where[0] - target, axis=1)
     aimed = faces(ab, np.arange(m))
     # The shortest turn taking the normal onto the aimed one, from the world into the head's frame.
@@ -104,3 +127,94 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
     to_head = quat_conjugate(torch.as_tensor(contact["head_quat"], dtype=torch.float64))
     turn = quat_apply(to_head, torch.as_tensor(world, dtype=torch.float64)).numpy()
     return SolvedTurns(turn=turn, lands_in=lands[0], error_m=np.where(np.isfinite(error), error, np.inf))
+
+
+HeadSweep = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
+"""turn (N, 3) -> the racket heads swept through this frame and, extrapolated, the next, with the
+turn applied at this frame's end: (2k+1, N, 3) centres and (2k+1, N, 4) quaternions"""
+
+
+@dataclasses.dataclass(frozen=True)
+class FaceAim:
+    """The face aim of `aim_faces`."""
+
+    passes: int = 3
+    """solve, apply, probe again: each pass corrects the last (the contact moves with the face,
+    and a turn given at the frame's end reaches a contact inside the frame only in part)"""
+    max_turn_deg: float = 60.0
+    """the largest turn of the racket"""
+    min_fraction: float = 0.2
+    """a contact this early in the frame or earlier is scaled up as if it came at this fraction"""
+    release: float = 0.5
+    """share of the last frame's turn kept on a frame with no contact ahead (the racket turns back
+    over a few frames after the shot)"""
+    solve: FaceSolve = FaceSolve()
+
+
+def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The head pose one frame after (c1, q1) if it kept moving and turning as from (c0, q0)."""
+    t0, t1 = torch.as_tensor(q0, dtype=torch.float64), torch.as_tensor(q1, dtype=torch.float64)
+    step = quat_multiply(t1, quat_multiply(quat_conjugate(t0), t1))
+    return 2.0 * c1 - c0, quat_normalize(step).numpy()
+
+
+def sweep_ahead(c0, q0, c1, q1, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Racket heads (centres (N, 3), quaternions (N, 4)) of two frames swept through the frame
+    between them and the next, extrapolated: what `aim_faces` probes."""
+    c0, q0, c1, q1 = (np.asarray(v, dtype=np.float64) for v in (c0, q0, c1, q1))
+    now = swept_heads(c0, q0, c1, q1, substeps)
+    then = swept_heads(c1, q1, *extrapolated_heads(c0, q0, c1, q1), substeps)
+    return np.concatenate([now[0], then[0][1:]]), np.concatenate([now[1], then[1][1:]])
+
+
+def _shot_score(balls: BallRound, rows: np.ndarray, contact: dict[str, np.ndarray]) -> np.ndarray:
+    """`_miss_score` of the returns rows' contacts would give (the environment's estimate)."""
+    c = {k: v[rows] for k, v in contact.items()}
+    shot = return_shot(c, c["normal"], -balls.side[rows], balls.head, balls.estimate_flight)
+    where = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
+    return _miss_score(where, shot.lands_in, balls.shots["target"][rows])
+
+
+def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, cfg: FaceAim = FaceAim()) -> np.ndarray:
+    """The face aim (beyond the paper), before a frame is played. A receiver whose racket would
+    meet its ball this frame or, moving on as it moves now, the next (`BallRound.probe` over both)
+    has its racket turned about the head centre toward the turn that lands the return nearest its
+    target (`solve_turns` at that contact): set a frame ahead, the turn is whole at the contact.
+    The contact is looked for with the last frame's turn `held` (N, 3) kept on incoming balls'
+    rackets, and a new turn is kept only where the racket still meets the ball and the return is
+    estimated better than with that; with no contact ahead the turn goes back by `release`.
+    Returns the turns taken (N, 3), the last `sweep` call having applied them."""
+    turn = np.where((balls.state == INCOMING)[:, None], held, held * cfg.release)
+    applied = turn
+    centres, quats = sweep(turn)
+    frames = 2
+    substeps = (len(centres) - 1) // frames
+    will_hit, contact, when = balls.probe(centres, quats, dt)
+    turn = np.where(will_hit[:, None], turn, held * cfg.release)
+    rows = np.flatnonzero(will_hit)
+    score = np.full(balls.n, np.inf)
+    score[rows] = _shot_score(balls, rows, contact)
+    limit = math.radians(cfg.max_turn_deg)
+    for _ in range(cfg.passes if len(rows) else 0):
+        at = np.minimum(np.floor(when[rows] * frames).astype(int), frames - 1)
+        # Solved in the head's frame at the end of the frame of the contact; a contact in this
+        # frame gets only the share of the change the head has made by then.
+        at_end = {**{k: v[rows] for k, v in contact.items()}, "head_quat": quats[(at + 1) * substeps, rows]}
+        solved = solve_turns(at_end, balls.shots["target"][rows], -balls.side[rows], balls.head, balls.estimate_flight, cfg.solve)
+        share = np.where(at == 0, np.maximum(when[rows] * frames, cfg.min_fraction), 1.0)
+        trial = turn.copy()
+        trial[rows] += solved.turn / share[:, None]
+        trial *= np.minimum(1.0, limit / np.maximum(np.linalg.norm(trial, axis=1), 1e-12))[:, None]
+        centres, quats = sweep(trial)
+        applied = trial
+        will_hit, contact, when = balls.probe(centres, quats, dt)
+        tried = rows[will_hit[rows]]
+        better = tried[_shot_score(balls, tried, contact) < score[tried]]
+        if not len(better):
+            break
+        score[better] = _shot_score(balls, better, contact)
+        turn[better] = trial[better]
+        rows = better
+    if not np.array_equal(applied, turn):
+        sweep(turn)
+    return turn

@@ -53,6 +53,16 @@ class Controller:
         return cls(actor=actor, embedding=MotionEmbedding.load(embedding_file), task=from_dict(TaskConfig, meta["env"]),
                    meta=meta, path=path, embedding_file=embedding_file)
 
+    def with_face_aim(self, on: bool | None) -> "Controller":
+        """This controller playing with the face aim on or off (`ConstraintConfig.aim_face`; None:
+        as it was trained)."""
+        if on is None:
+            return self
+        character = self.task.character
+        constraints = dataclasses.replace(character.constraints, aim_face=on)
+        task = dataclasses.replace(self.task, character=dataclasses.replace(character, constraints=constraints))
+        return dataclasses.replace(self, task=task)
+
     @torch.no_grad()
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         return self.actor(policy_observation(obs))

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from tennislab.control.balls import IDLE, INCOMING, BallRound, swept_heads
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
+from tennislab.control.face import aim_faces, sweep_ahead
 from tennislab.control.physics import DEFAULT_TRACKER, SimulatedBody, require_tracker
 from tennislab.control.policy import Controller
 from tennislab.court.geometry import in_singles
@@ -122,6 +123,10 @@ class Rally:
         self.over = np.zeros(r, bool)
         self.frame = 0
         self.prev_racket = [f.racket_centre.clone() for f in self.played]
+        self.aiming = np.array([c.task.character.constraints.aim_face for c in self.controllers])
+        """which players (near, far) play with the face aim"""
+        self.face_turn = np.zeros((r, 3))
+        """the face aim's racket turn of each court's receiver on the last frame"""
         self.history: dict[str, list] = {"root": [], "rot": [], "phase": [], "ball": []}
 
     # -- targets and frames -----------------------------------------------------------------------
@@ -157,8 +162,11 @@ class Rally:
             latent, corrections = actions[:, : controller.embedding.latent_dim], actions[:, controller.embedding.latent_dim :]
             gaze = torch.as_tensor(np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan), dtype=torch.float32)
             self.prev_racket[i] = self.played[i].racket_centre.clone()
-            target = player.step(latent, corrections, gaze)
-            self.played[i] = self.bodies[i].step(target) if self.bodies else target
+            player.step(latent, corrections, gaze)
+        if self.aiming.any():
+            self._aim_faces()
+        for i, player in enumerate(self.players):
+            self.played[i] = self.bodies[i].step(player.frame) if self.bodies else player.frame
         self._fly(before)
         self.frame += 1
         self.balls.frame += 1
@@ -169,6 +177,22 @@ class Rally:
         self.forecast.advance()
         self._judge()
         self._record()
+
+    def _aim_faces(self) -> None:
+        """The face aim (`face.aim_faces`) of the receivers whose controllers play with it, on
+        their characters' swings (the targets, in the physics world)."""
+        aiming = self.aiming[self.receiver][:, None]
+
+        def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            heads = []
+            for i, player in enumerate(self.players):
+                mine = aiming & (self.receiver == i)[:, None]
+                after = player.turn_stepped_racket(torch.as_tensor(np.where(mine, turn, 0.0), dtype=torch.float32))
+                heads.append(sweep_ahead(*self._court_frame(i, player.previous), *self._court_frame(i, after), self.substeps))
+            far = (self.receiver == 1)[None, :, None]
+            return np.where(far, heads[1][0], heads[0][0]), np.where(far, heads[1][1], heads[0][1])
+
+        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn)
 
     def _launch_feed(self, mask: np.ndarray) -> None:
         """The ball machine starts the next point on the courts of `mask`, to the near player."""
@@ -213,6 +237,7 @@ class Rally:
         root_xy = np.where((new == 1)[:, None], roots[1], roots[0])[:, :2]
         self.balls.handoff(mask, target_court[mask], topspin[mask], root_xy[mask], new[mask])
         self.receiver[mask] = new[mask]
+        self.face_turn[mask] = 0.0  # the turn was the hitter's
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _judge(self) -> None:

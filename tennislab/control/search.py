@@ -98,6 +98,9 @@ class RefineArgs:
     this many after it. Held over the whole approach, a turn changes what the policy sees and
     it plays otherwise: 0.2 rad held cost rh1 a third of its branches' kinematic hits, in this
     window none"""
+    aim_face: Optional[bool] = None
+    """play (and ship) the policy with the face aim on or off (`tennislab.control.face.aim_faces`:
+    the racket turned at contact toward the return's target); unset, as it was trained"""
     score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
     labels: Literal["gradient", "best", "face"] = "gradient"
@@ -388,7 +391,7 @@ def run(args: RefineArgs) -> dict:
         require_tracker(args.tracker)
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
-    controller = Controller.load(args.policy)
+    controller = Controller.load(args.policy).with_face_aim(args.aim_face)
     embedding = controller.embedding
     state = read_checkpoint(args.policy)
     if args.labels == "face" and not (args.racket_turn or controller.task.character.racket_turn):

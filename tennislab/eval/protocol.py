@@ -54,6 +54,10 @@ class EvalArgs:
     motion_out: Optional[Path] = None
     """also write the player's motion in the kept sessions (--records of them) as a motion dataset:
     what this controller asks a low-level tracker to follow (`tennislab imitate train` / `correct` it)"""
+    aim_face: Optional[bool] = None
+    """turn the racket at contact so the return goes toward its target (beyond the paper:
+    `tennislab.control.face.aim_faces`); off, the policy alone plays; unset, as the controller
+    was trained (`--aim-face` of `control refine`)"""
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -127,13 +131,14 @@ def run(args: EvalArgs) -> dict:
     from tennislab.eval.metrics import motion_quality, summarize_sessions, write_report
 
     torch.set_num_threads(args.torch_threads)
-    controller = Controller.load(args.checkpoint)
+    controller = Controller.load(args.checkpoint).with_face_aim(args.aim_face)
     if args.world == "physics" and not args.tracker.is_file():
         raise UserError(f"the physics world needs a low-level policy: {args.tracker} not found")
     shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records,
                                   world=args.world, tracker=args.tracker)
     metrics = {
         "checkpoint": str(args.checkpoint), "style": controller.style, "world": args.world,
+        "aim_face": controller.task.character.constraints.aim_face,
         "sessions": summarize_sessions(shots),
         **({"motion": motion_quality(records)} if records else {}),
     }

@@ -12,7 +12,7 @@ from __future__ import annotations
 import dataclasses
 import time
 from pathlib import Path
-from typing import Literal
+from typing import Literal, Optional
 
 import numpy as np
 import torch
@@ -55,6 +55,10 @@ class RallyArgs:
     fall_distance_m: float = 0.5
     """physics world: a simulated player farther than this (mean over joints) from its pose has
     fallen and gets up on it; the summary counts these falls"""
+    aim_face: Optional[bool] = None
+    """both players turn the racket at contact so the return goes toward its target (beyond the
+    paper: `tennislab.control.face.aim_faces`); off, the policies alone play; unset, each as its
+    controller was trained (`--aim-face` of `control refine`)"""
 
 
 def _controller(name: str) -> Controller:
@@ -72,14 +76,16 @@ def run(args: RallyArgs) -> dict:
 
     torch.set_num_threads(args.torch_threads)
     started = time.perf_counter()
-    near, far = _controller(args.near), _controller(args.far)
+    near, far = (_controller(name).with_face_aim(args.aim_face) for name in (args.near, args.far))
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,
                                          fall_distance_m=args.fall_distance_m))
     shots = rally.play()
     court = busiest_court(shots, args.courts, args.points)
     record = rally.record(court, shots)
-    summary = {"near": near.style, "far": far.style, "world": args.world, "rallies": summarize_rallies(shots)}
+    summary = {"near": near.style, "far": far.style, "world": args.world,
+               "aim_face": {"near": near.task.character.constraints.aim_face, "far": far.task.character.constraints.aim_face},
+               "rallies": summarize_rallies(shots)}
     if rally.bodies:
         summary["falls"] = {"near": rally.bodies[0].falls, "far": rally.bodies[1].falls}
     args.out.mkdir(parents=True, exist_ok=True)

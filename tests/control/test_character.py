@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from tennislab.control.character import CharacterConfig, ConstraintConfig, KinematicCharacter, two_bone_ik
+from tennislab.embedding.features import JOINT_VEL
 from tennislab.humanoid.builder import HumanoidLayout, build_model
 from tennislab.humanoid.skeleton import JOINT_INDEX
 from tennislab.kinematics.fk import forward_kinematics, rotations_to_joint_angles
@@ -143,3 +144,31 @@ def test_racket_turn_turns_the_racket_about_its_head_centre(embedding):
     assert turned.cfg.num_corrections == 6 and plain.cfg.num_corrections == 3
     with pytest.raises(ValueError, match="6 corrections"):
         _step(turned, n, corrections)
+
+
+def test_turning_the_stepped_racket_replaces_the_frame_and_can_be_taken_back(embedding):
+    """The face aim tries turns on a frame already stepped: each try starts from the step's own
+    pose (a zero turn gives the step's frame back exactly), keeps the head centre, and its pose
+    features are against the frame before the step, as the step's were."""
+    from tennislab.kinematics.rotations import axis_angle_to_quat, quat_geodesic, quat_multiply
+
+    n = 4
+    character = KinematicCharacter(embedding, n, CharacterConfig(constraints=ConstraintConfig(look_at_ball=True, two_hand_grip=False)))
+    ball = torch.tensor([[0.0, -5.0, 1.0]] * n)
+    _step(character, n, ball=ball, seed=1)
+    stepped = _step(character, n, ball=ball, seed=2)
+    turn = torch.tensor([[0.3, 0.0, 0.0], [0.0, -0.4, 0.0], [0.0, 0.0, 0.0], [0.2, 0.2, 0.0]])
+    turned = character.turn_stepped_racket(turn)
+    assert character.frame is turned
+    assert (turned.racket_centre - stepped.racket_centre).norm(dim=-1).max() < 1e-3
+    assert quat_geodesic(turned.racket_quat, quat_multiply(stepped.racket_quat, axis_angle_to_quat(turn))).max() < 1e-3
+    assert torch.equal(turned.rotations[2], stepped.rotations[2])
+    # Features: the swing arm's joints moved, and their velocities are against the previous frame.
+    assert not torch.allclose(turned.features[0], stepped.features[0])
+    wrist = character.wrist
+    prev = character.previous.positions[0, wrist]
+    speed = turned.features[0, JOINT_VEL].reshape(-1, 3)[wrist - 1]  # body joints: all but the root
+    assert torch.allclose(speed, (turned.positions[0, wrist] - prev) * character.fps, atol=1e-3)
+    back = character.turn_stepped_racket(torch.zeros(n, 3))
+    for name in ("rotations", "racket_centre", "racket_quat", "features"):
+        assert torch.allclose(getattr(back, name), getattr(stepped, name), atol=1e-6), name

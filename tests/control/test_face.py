@@ -2,7 +2,8 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from tennislab.control.face import solve_turns
+from tennislab.control.balls import CONTACT_KEYS, BallRound, swept_heads
+from tennislab.control.face import FaceAim, aim_faces, return_shot, solve_turns, sweep_ahead
 from tennislab.humanoid.racket import RacketConfig
 from tennislab.physics.forecast import forecast_shot
 from tennislab.physics.surface import sphere_impact
@@ -48,3 +49,75 @@ def test_the_solved_turn_of_the_racket_sends_the_return_onto_its_target():
     assert np.allclose(np.linalg.norm(shot.bounce_pos[:3, :2] - target[:3], axis=1), solved.error_m[:3], atol=1e-6)
     assert np.abs(solved.turn[:, 2]).max() < 1e-9, "no roll about the face normal: it would not change the face"
     assert (np.degrees(np.linalg.norm(solved.turn, axis=1)) <= 40.0 + 1e-6).all()
+
+
+FPS, SUBSTEPS = 30.0, 4
+DT = 1.0 / (FPS * SUBSTEPS)
+
+
+def _swing(face_down_deg, n=3):
+    """A racket head moving forward and up through one frame, its face tilted down, and a ball
+    launched so that it meets the head mid-frame; (balls, head ends (c0, q0, c1), target)."""
+    contact = contacts([face_down_deg] * n)
+    c0 = np.tile([0.5, -11.6, 0.95], (n, 1)) + np.linspace(-0.2, 0.2, n)[:, None] * [1.0, 0.0, 0.0]
+    head_vel = contact["head_vel"]
+    meet = c0 + head_vel * 0.5 / FPS
+    ball_vel = contact["ball_vel"]
+    balls = BallRound(n, FLIGHT, HEAD)
+    target = np.tile([0.0, 9.0], (n, 1))
+    balls.launch(np.ones(n, bool), meet - ball_vel * 0.5 / FPS, ball_vel, contact["ball_spin"], target, np.ones(n, bool),
+                 np.tile([0.5, -12.5], (n, 1)), np.arange(n))
+    return balls, (c0, contact["head_quat"], c0 + head_vel / FPS), target
+
+
+def _turned(q, turn):
+    return np.array([np.roll((Rotation.from_quat(np.roll(a, -1)) * Rotation.from_rotvec(t)).as_quat(), 1) for a, t in zip(q, turn)])
+
+
+def test_probe_finds_the_contacts_the_frame_will_have_and_changes_nothing():
+    balls, (c0, q, c1), _ = _swing(20.0)
+    before = (balls.pos.copy(), balls.vel.copy(), balls.state.copy())
+    centres, quats = swept_heads(c0, q, c1, q, SUBSTEPS)
+    will_hit, contact, when = balls.probe(centres, quats, DT)
+    assert will_hit.all() and ((0.3 < when) & (when < 0.7)).all(), "the ball meets the head about mid-frame"
+    assert np.array_equal(balls.pos, before[0]) and np.array_equal(balls.vel, before[1]) and np.array_equal(balls.state, before[2])
+    hit = balls.fly_frame(centres, quats, DT, np.tile([0.5, -12.5], (3, 1)), np.full(3, "forehand"))
+    assert hit.all()
+    for key in CONTACT_KEYS:
+        assert np.allclose(contact[key], balls.contact[key]), key
+
+
+def test_the_face_aim_turns_the_racket_so_the_return_lands_nearer_its_target():
+    balls, (c0, q, c1), target = _swing(20.0)
+    applied = []
+
+    def sweep(turn):
+        applied.append(turn.copy())
+        return sweep_ahead(c0, q, c1, _turned(q, turn), SUBSTEPS)
+
+    plain = balls.probe(*sweep(np.zeros((3, 3))), DT)[1]
+    as_is = return_shot(plain, plain["normal"], np.ones(3, int), HEAD, balls.estimate_flight)
+    assert not as_is.lands_in.any(), "the face as it is sends the returns out"
+    turn = aim_faces(balls, sweep, DT, np.zeros((3, 3)))
+    assert np.array_equal(applied[-1], turn), "the last sweep applied the turns returned"
+    assert (np.degrees(np.linalg.norm(turn, axis=1)) <= FaceAim().max_turn_deg + 1e-6).all()
+    centres, quats = sweep(turn)
+    hit = balls.fly_frame(centres[: SUBSTEPS + 1], quats[: SUBSTEPS + 1], DT, np.tile([0.5, -12.5], (3, 1)), np.full(3, "forehand"))
+    balls.estimate_returns(hit)
+    assert hit.all() and balls.estimated_in.all()
+    assert (np.linalg.norm(balls.estimated_bounce - target, axis=1) < 1.5).all()
+
+
+def test_the_face_aim_turns_a_racket_back_when_no_ball_is_met():
+    balls, (c0, q, c1), _ = _swing(20.0)
+    far = c0 + [0.0, 0.0, 2.0]  # the head passes 2 m above the ball
+    held = np.array([[0.2, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, -0.1, 0.0]])
+    applied = []
+
+    def sweep(turn):
+        applied.append(turn.copy())
+        return sweep_ahead(far, q, far + (c1 - c0), _turned(q, turn), SUBSTEPS)
+
+    turn = aim_faces(balls, sweep, DT, held)
+    assert np.allclose(applied[0], held), "the contact is looked for with the turn the racket has"
+    assert np.allclose(turn, held * FaceAim().release) and np.array_equal(applied[-1], turn)

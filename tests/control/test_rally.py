@@ -5,7 +5,7 @@ from tennislab.cli import main
 from tennislab.control.balls import INCOMING
 from tennislab.control.policy import Controller
 from tennislab.control.rally import Rally, RallyConfig, to_court, to_player
-from tennislab.kinematics.rotations import quat_apply
+from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_geodesic, quat_multiply
 
 
 def test_player_frames_are_a_half_turn_and_their_own_inverse():
@@ -113,3 +113,35 @@ def test_physics_rallies_play_the_simulated_bodies(tiny_checkpoint, tmp_path):
     assert np.allclose(record.root_pos[0, -1], rally.played[0].root_pos[0].numpy(), atol=1e-5), "the record shows the body"
     with pytest.raises(UserError, match="tracker"):
         RallyConfig(world="physics", tracker=tmp_path / "missing.pt")
+
+
+def test_the_face_aim_turns_each_courts_receiver_and_sweeps_it_in_the_court_frame(tiny_checkpoint, monkeypatch):
+    """Rallies aim the receiver's racket: the near player's on one court, the far player's on the
+    other, each swept in the court frame where the ball flies (the far player's frame is a half
+    turn); the other player's racket is left alone."""
+    import tennislab.control.rally as rally_module
+
+    c = Controller.load(tiny_checkpoint).with_face_aim(True)
+    rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=2.0))
+    rally.receiver[:] = [0, 1]
+    turn = np.array([[0.0, 0.3, 0.0], [0.2, 0.0, 0.1]])
+    seen = {}
+
+    def aim(balls, sweep, dt, held):
+        seen["heads"] = sweep(turn)
+        return turn
+
+    monkeypatch.setattr(rally_module, "aim_faces", aim)
+    rally.step()
+    centres, quats = seen["heads"]
+    k = rally.substeps
+    for court, player in enumerate((0, 1)):
+        turned = rally.players[player].frame
+        centre, quat = rally._court_frame(player, turned)
+        assert np.allclose(centres[k, court], centre[court], atol=1e-6) and np.allclose(np.abs((quats[k, court] * quat[court]).sum()), 1.0, atol=1e-6)
+        assert rally.played[player] is turned, "the turned frame is what plays"
+        plain = rally.players[player].turn_stepped_racket(torch.zeros(2, 3))
+        want = quat_multiply(plain.racket_quat[court], axis_angle_to_quat(torch.as_tensor(turn[court], dtype=torch.float32)))
+        assert quat_geodesic(turned.racket_quat[court], want) < 1e-3, "the receiver's racket turned in its own head frame"
+        other = 1 - court
+        assert torch.allclose(turned.racket_quat[other], plain.racket_quat[other]), "the player not receiving is not turned"
