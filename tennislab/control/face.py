@@ -1,4 +1,4 @@
-"""The racket turn that would have sent a return onto its target, solved at the contact it had.
+"""The racket turn that sends a return onto its target, solved at its contact: labels, and the face aim.
 
 Beyond the paper, for our budget. At the shipped rh1's contacts the face is a median 36 degrees
 off the ball's velocity relative to the head, and a face within 40 degrees of the one each contact
@@ -12,6 +12,10 @@ The solve tilts the contact normal by two small angles and takes Newton steps on
 estimated bounce point, each bounce estimated with the same impact (`surface.sphere_impact`: the
 head's restitution, friction and effective mass, the head's velocity at the contact point) and
 flight forecast (`balls.forecast_returns`) the tennis environment scores returns with.
+
+`aim_faces` uses the same solve at play time (`ConstraintConfig.aim_face`): before a frame is
+played it probes the contacts the racket would have in this frame or the next, and turns the
+racket toward the solved face a frame ahead, so that the turn is whole at the contact.
 """
 
 from __future__ import annotations
@@ -148,6 +152,8 @@ class FaceAim:
     release: float = 0.5
     """share of the last frame's turn kept on a frame with no contact ahead (the racket turns back
     over a few frames after the shot)"""
+    min_turn_deg: float = 0.5
+    """a turn going back ends when it is smaller than this"""
     solve: FaceSolve = FaceSolve()
 
 
@@ -184,37 +190,55 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
     rackets, and a new turn is kept only where the racket still meets the ball and the return is
     estimated better than with that; with no contact ahead the turn goes back by `release`.
     Returns the turns taken (N, 3), the last `sweep` call having applied them."""
-    turn = np.where((balls.state == INCOMING)[:, None], held, held * cfg.release)
+    released = held * cfg.release
+    released[np.linalg.norm(released, axis=1) < math.radians(cfg.min_turn_deg)] = 0.0
+    turn = np.where((balls.state == INCOMING)[:, None], held, released)
     applied = turn
     centres, quats = sweep(turn)
     frames = 2
     substeps = (len(centres) - 1) // frames
     will_hit, contact, when = balls.probe(centres, quats, dt)
-    turn = np.where(will_hit[:, None], turn, held * cfg.release)
+    turn = np.where(will_hit[:, None], turn, released)
     rows = np.flatnonzero(will_hit)
     score = np.full(balls.n, np.inf)
     score[rows] = _shot_score(balls, rows, contact)
+    end_quat = _end_quats(quats, when, substeps, frames)
+    gain = np.ones(balls.n)
     limit = math.radians(cfg.max_turn_deg)
     for _ in range(cfg.passes if len(rows) else 0):
-        at = np.minimum(np.floor(when[rows] * frames).astype(int), frames - 1)
         # Solved in the head's frame at the end of the frame of the contact; a contact in this
         # frame gets only the share of the change the head has made by then.
-        at_end = {**{k: v[rows] for k, v in contact.items()}, "head_quat": quats[(at + 1) * substeps, rows]}
+        at_end = {**{k: v[rows] for k, v in contact.items()}, "head_quat": end_quat[rows]}
         solved = solve_turns(at_end, balls.shots["target"][rows], -balls.side[rows], balls.head, balls.estimate_flight, cfg.solve)
-        share = np.where(at == 0, np.maximum(when[rows] * frames, cfg.min_fraction), 1.0)
+        in_frame = when[rows] * frames
+        share = np.where(in_frame < 1.0, np.maximum(in_frame, cfg.min_fraction), 1.0)
         trial = turn.copy()
-        trial[rows] += solved.turn / share[:, None]
+        trial[rows] += solved.turn * (gain[rows] / share)[:, None]
         trial *= np.minimum(1.0, limit / np.maximum(np.linalg.norm(trial, axis=1), 1e-12))[:, None]
         centres, quats = sweep(trial)
         applied = trial
-        will_hit, contact, when = balls.probe(centres, quats, dt)
-        tried = rows[will_hit[rows]]
-        better = tried[_shot_score(balls, tried, contact) < score[tried]]
-        if not len(better):
-            break
-        score[better] = _shot_score(balls, better, contact)
+        hits, tried, tried_when = balls.probe(centres, quats, dt)
+        ok = rows[hits[rows]]
+        better = ok[_shot_score(balls, ok, tried) < score[ok]]
+        score[better] = _shot_score(balls, better, tried)
         turn[better] = trial[better]
-        rows = better
+        for key, value in contact.items():
+            value[better] = tried[key][better]
+        when[better] = tried_when[better]
+        end_quat[better] = _end_quats(quats, tried_when, substeps, frames)[better]
+        # A step that made things worse is tried again at half its length.
+        worse = np.setdiff1d(rows, better)
+        gain[worse] *= 0.5
+        rows = np.concatenate([better, worse[gain[worse] >= 0.25]])
+        if not len(rows):
+            break
     if not np.array_equal(applied, turn):
         sweep(turn)
     return turn
+
+
+def _end_quats(quats: np.ndarray, when: np.ndarray, substeps: int, frames: int) -> np.ndarray:
+    """(N, 4) the head's orientation at the end of the frame each contact falls in (fraction
+    `when` of the swept frames; NaN rows: the last frame's)."""
+    at = np.minimum(np.floor(np.nan_to_num(when, nan=1.0) * frames).astype(int), frames - 1)
+    return quats[(at + 1) * substeps, np.arange(quats.shape[1])]

@@ -121,3 +121,6 @@ def test_the_face_aim_turns_a_racket_back_when_no_ball_is_met():
     turn = aim_faces(balls, sweep, DT, held)
     assert np.allclose(applied[0], held), "the contact is looked for with the turn the racket has"
     assert np.allclose(turn, held * FaceAim().release) and np.array_equal(applied[-1], turn)
+    for _ in range(20):
+        turn = aim_faces(balls, sweep, DT, turn)
+    assert not turn.any(), "a turn going back ends"
