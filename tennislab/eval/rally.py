@@ -28,9 +28,10 @@ from tennislab.io import write_json
 @dataclasses.dataclass
 class RallyArgs:
     near: str = "rh1"
-    """near player: a shipped style (rh1, rh2, lh2) or a controller checkpoint path"""
+    """near player: a shipped controller (rh1, rh2, lh2, or rh1_aim: rh1 refined to play with the
+    face aim, the kinematic world's best) or a controller checkpoint path"""
     far: str = "lh2"
-    """far player: a shipped style or a controller checkpoint path"""
+    """far player: a shipped controller or a controller checkpoint path"""
     out: Path = Path("out/rally")
     """rally.mp4 and rally.npz (the rendered court's rallies), shots.npz (every rally), summary.json, report.md, config.json"""
     courts: int = 8

@@ -44,17 +44,19 @@ def test_cli_rejects_a_bad_stage(tmp_path, capsys):
     assert "stage" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("style", ["rh1", "rh2", "lh2"])
-def test_shipped_controllers_load_and_act(style):
-    """The main job plays these: each must load with its own MVAE and give finite actions."""
+@pytest.mark.parametrize("name, style, aim_face", [("rh1", "rh1", False), ("rh2", "rh2", False), ("lh2", "lh2", False), ("rh1_aim", "rh1", True)])
+def test_shipped_controllers_load_and_act(name, style, aim_face):
+    """The main job plays these: each must load with its own MVAE and give finite actions; the
+    one refined with the face aim plays with it."""
     import json
 
     from tennislab.control.env import observation_size
     from tennislab.control.policy import shipped_policy
 
-    path = REPO / shipped_policy(style)
+    path = REPO / shipped_policy(name)
     controller = Controller.load(path)
     assert controller.style == style and controller.task.stage == 3
+    assert controller.task.character.constraints.aim_face == aim_face
     actions = controller.act(torch.zeros(2, observation_size(controller.task.forecast_frames)))
     assert torch.isfinite(actions).all()
     manifest = json.loads((path.parent / "manifest.json").read_text())
