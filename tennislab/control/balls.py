@@ -312,7 +312,7 @@ class BallRound:
         if not mask.any():
             return
         shot = forecast_returns(self.pos[mask], self.vel[mask], self.spin[mask], self.estimate_flight, -self.side[mask])
-        self.estimated_bounce[mask] = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
+        self.estimated_bounce[mask] = shot.bounce_xy
         self.estimated_in[mask] = shot.lands_in
         self.estimated_topspin[mask] = spin_sign(self.vel[mask], self.spin[mask]) > 0
 

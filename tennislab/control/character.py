@@ -161,7 +161,7 @@ class KinematicCharacter:
         self.rollout = Rollout(embedding, start, decode_poses=True)
         self.frame: Optional[CharacterFrame] = None
         self._stepped: Optional[tuple] = None
-        """the last step's pose before the constraints"""
+        """the last step's pose before the constraints, and the frame it gave"""
         self.previous: Optional[CharacterFrame] = None
         """the frame before the last step's"""
         self.reset(torch.arange(num), start)
@@ -194,9 +194,9 @@ class KinematicCharacter:
         rotations = self.apply_corrections(decoded.rotations, corrections[:, :NUM_CORRECTIONS])
         if self.cfg.racket_turn:
             rotations = self.turn_racket(decoded.root_pos, rotations, corrections[:, NUM_CORRECTIONS:] * self.cfg.racket_turn_scale)
-        self._stepped = (decoded.root_pos, rotations, decoded.phase, ball_pos)
         self.previous = self.frame
         self.frame = self._finish(decoded.root_pos, rotations, decoded.phase, None, ball_pos, self.previous)
+        self._stepped = (decoded.root_pos, rotations, decoded.phase, ball_pos, self.frame)
         return self.frame
 
     @torch.no_grad()
@@ -207,8 +207,10 @@ class KinematicCharacter:
         call starts from the step's own frame, so a turn can be tried and taken back."""
         if self._stepped is None:
             raise RuntimeError("turn_stepped_racket needs a step first")
-        root, rotations, phase, ball_pos = self._stepped
-        self.frame = self._finish(root, self.turn_racket(root, rotations, turn), phase, None, ball_pos, self.previous)
+        root, rotations, phase, ball_pos, stepped = self._stepped
+        # No turn (most frames the face aim probes): the step's own frame, not a second FK pass.
+        self.frame = (stepped if not bool(turn.abs().amax() > 1e-7) else
+                      self._finish(root, self.turn_racket(root, rotations, turn), phase, None, ball_pos, self.previous))
         return self.frame
 
     def apply_corrections(self, rotations: Tensor, corrections: Tensor) -> Tensor:

@@ -92,8 +92,7 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
     def bounce(ab: np.ndarray, reps: int) -> tuple[np.ndarray, np.ndarray]:
         rows = np.tile(np.arange(m), reps)
         shot = return_shot({k: v[rows] for k, v in contact.items()}, faces(ab, rows), side[rows], head, flight)
-        where = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
-        return where.reshape(reps, m, 2), shot.lands_in.reshape(reps, m)
+        return shot.bounce_xy.reshape(reps, m, 2), shot.lands_in.reshape(reps, m)
 
     ab = np.zeros((m, 2))
     if cfg.grid > 1:
@@ -120,9 +119,9 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
     ends, lands = bounce(np.concatenate([start, ab]), 2)
     newton_better = _miss_score(ends, lands, target).argmin(0) == 1
     ab = np.where(newton_better[:, None], ab, start)
-    where = np.where(newton_better[:, None], ends[1], ends[0])[None]
-    lands = np.where(newton_better, lands[1], lands[0])[None]
-    error = np.linalg.norm(where[0] - target, axis=1)
+    where = np.where(newton_better[:, None], ends[1], ends[0])
+    lands = np.where(newton_better, lands[1], lands[0])
+    error = np.linalg.norm(where - target, axis=1)
     aimed = faces(ab, np.arange(m))
     # The shortest turn taking the normal onto the aimed one, from the world into the head's frame.
     axis = np.cross(normal, aimed)
@@ -130,7 +129,7 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
     world = _unit(axis) * angle[:, None]
     to_head = quat_conjugate(torch.as_tensor(contact["head_quat"], dtype=torch.float64))
     turn = quat_apply(to_head, torch.as_tensor(world, dtype=torch.float64)).numpy()
-    return SolvedTurns(turn=turn, lands_in=lands[0], error_m=np.where(np.isfinite(error), error, np.inf))
+    return SolvedTurns(turn=turn, lands_in=lands, error_m=np.where(np.isfinite(error), error, np.inf))
 
 
 HeadSweep = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -177,8 +176,7 @@ def _shot_score(balls: BallRound, rows: np.ndarray, contact: dict[str, np.ndarra
     """`_miss_score` of the returns rows' contacts would give (the environment's estimate)."""
     c = {k: v[rows] for k, v in contact.items()}
     shot = return_shot(c, c["normal"], -balls.side[rows], balls.head, balls.estimate_flight)
-    where = np.where(shot.bounced[:, None], shot.bounce_pos[:, :2], np.nan)
-    return _miss_score(where, shot.lands_in, balls.shots["target"][rows])
+    return _miss_score(shot.bounce_xy, shot.lands_in, balls.shots["target"][rows])
 
 
 def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, cfg: FaceAim = FaceAim()) -> np.ndarray:
@@ -219,8 +217,10 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
         applied = trial
         hits, tried, tried_when = balls.probe(centres, quats, dt)
         ok = rows[hits[rows]]
-        better = ok[_shot_score(balls, ok, tried) < score[ok]]
-        score[better] = _shot_score(balls, better, tried)
+        scored = _shot_score(balls, ok, tried)
+        improved = scored < score[ok]
+        better = ok[improved]
+        score[better] = scored[improved]
         turn[better] = trial[better]
         for key, value in contact.items():
             value[better] = tried[key][better]

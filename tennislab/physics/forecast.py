@@ -87,6 +87,11 @@ class ShotForecast:
     net_clearance: np.ndarray  # height of the ball's bottom over the cord where its centre crossed y = 0
 
     @property
+    def bounce_xy(self) -> np.ndarray:
+        """(N, 2) court point of the first bounce, NaN where the ball did not bounce."""
+        return np.where(self.bounced[:, None], self.bounce_pos[:, :2], np.nan)
+
+    @property
     def clears_net(self) -> np.ndarray:
         """Crossed to the other side without touching the net."""
         return self.crossed_net & ~self.hit_net
