@@ -280,10 +280,17 @@ class KinematicCharacter:
         positions, world = forward_kinematics(root, rotations, self.offsets)
         return self._frame(root, rotations, positions, world, phase, None, previous)
 
-    def _frame(self, root, rotations, positions, world, phase, features: Optional[Tensor], previous: Optional[CharacterFrame]) -> CharacterFrame:
+    def racket_pose(self, root: Tensor, rotations: Tensor) -> tuple[Tensor, Tensor]:
+        """Racket head centre (N, 3) and orientation (N, 4) of a given pose of this body."""
+        return self._racket(*forward_kinematics(root, rotations, self.offsets))
+
+    def _racket(self, positions: Tensor, world: Tensor) -> tuple[Tensor, Tensor]:
         wrist_q = world[:, self.wrist]
-        centre = positions[:, self.wrist] + quat_apply(wrist_q, self.head_in_wrist.expand_as(root))
-        racket_q = quat_multiply(wrist_q, self.racket_quat_in_wrist.expand_as(wrist_q))
+        centre = positions[:, self.wrist] + quat_apply(wrist_q, self.head_in_wrist.expand(len(wrist_q), 3))
+        return centre, quat_multiply(wrist_q, self.racket_quat_in_wrist.expand_as(wrist_q))
+
+    def _frame(self, root, rotations, positions, world, phase, features: Optional[Tensor], previous: Optional[CharacterFrame]) -> CharacterFrame:
+        centre, racket_q = self._racket(positions, world)
         if features is None:
             features = self._features(root, rotations, positions, previous)
         return CharacterFrame(root, rotations, positions, world, phase, centre, racket_q, features)

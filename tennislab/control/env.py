@@ -32,7 +32,7 @@ import torch
 
 from tennislab.control.balls import INCOMING, BallRound, BallRules, swept_heads
 from tennislab.control.character import CharacterConfig, CharacterFrame, KinematicCharacter
-from tennislab.control.face import aim_faces, sweep_ahead
+from tennislab.control.face import PHYSICS_FACE_AIM, FaceAim, aim_faces, sweep_ahead, within_reach
 from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
@@ -321,15 +321,19 @@ class TennisEnv:
 
     def _aim_face(self) -> CharacterFrame:
         """The character's frame with the face aim's turns (`face.aim_faces`) applied. They are
-        solved on the character's own swing: the player's in the kinematic world, the target's in
-        the physics world (whose body follows it a little late)."""
-        before = self.character.previous
+        solved on the racket that plays: the character's in the kinematic world; in the physics
+        world the simulated racket a trial step toward each turned target gives (the body follows
+        its target late, so a turn of the target reaches the simulated face only in part)."""
+        before = self.character.previous if self.body is None else self.body.frame
+        near = within_reach(self.balls, before.racket_centre.double().numpy())
 
         def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             after = self.character.turn_stepped_racket(torch.as_tensor(turn, dtype=torch.float32))
-            return sweep_ahead(before.racket_centre, before.racket_quat, after.racket_centre, after.racket_quat, self.substeps)
+            centre, quat = (after.racket_centre, after.racket_quat) if self.body is None else self.body.trial_rackets(after, near)
+            return sweep_ahead(before.racket_centre, before.racket_quat, centre, quat, self.substeps)
 
-        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn)
+        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn,
+                                   FaceAim() if self.body is None else PHYSICS_FACE_AIM)
         return self.character.frame
 
     def _fly(self, before: CharacterFrame, after: CharacterFrame) -> None:

@@ -156,6 +156,14 @@ class FaceAim:
     solve: FaceSolve = FaceSolve()
 
 
+PHYSICS_FACE_AIM = FaceAim(max_turn_deg=90.0)
+"""The physics world's face aim: the simulated racket follows a turned target late (its trial step
+shows only part of the turn at the frame's end), so the target may turn further. On the shipped
+rh1's 16-session physics sample (2026-12-21): 65 hits and 8 in with 90 degrees, 57 and 4 with 60,
+58 and 5 with 120 (and a 60-degree solve); six passes instead of three did not help (50 / 6 at 60,
+56 / 5 at 90)."""
+
+
 def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The head pose one frame after (c1, q1) if it kept moving and turning as from (c0, q0)."""
     t0, t1 = torch.as_tensor(q0, dtype=torch.float64), torch.as_tensor(q1, dtype=torch.float64)
@@ -170,6 +178,13 @@ def sweep_ahead(c0, q0, c1, q1, substeps: int) -> tuple[np.ndarray, np.ndarray]:
     now = swept_heads(c0, q0, c1, q1, substeps)
     then = swept_heads(c1, q1, *extrapolated_heads(c0, q0, c1, q1), substeps)
     return np.concatenate([now[0], then[0][1:]]), np.concatenate([now[1], then[1][1:]])
+
+
+def within_reach(balls: BallRound, centres: np.ndarray, metres: float = 6.0) -> np.ndarray:
+    """(N,) incoming balls within `metres` of racket heads `centres` (N, 3): the only ones a racket
+    can meet in the two frames `aim_faces` looks over (a 40 m/s ball and a 30 m/s head close about
+    4.7 m in them), so the physics world's trial steps are run for these alone."""
+    return (balls.state == INCOMING) & (np.linalg.norm(balls.pos - centres, axis=1) < metres)
 
 
 def _shot_score(balls: BallRound, rows: np.ndarray, contact: dict[str, np.ndarray]) -> np.ndarray:

@@ -85,6 +85,32 @@ class SimulatedBody:
         for name in CharacterFrame.__dataclass_fields__:
             getattr(self.frame, name)[rows] = getattr(fresh, name)
 
+    def _pose(self, qpos: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Root positions and local rotations (wxyz) of qpos rows."""
+        a = self.layout.root_qpos_adr
+        root = torch.as_tensor(qpos[:, a : a + 3], dtype=torch.float32)
+        quat = torch.as_tensor(qpos[:, a + 3 : a + 7], dtype=torch.float32)
+        angles = torch.as_tensor(qpos[:, self.layout.hinge_qpos_adr], dtype=torch.float32).reshape(len(root), -1, 3)
+        return root, joint_angles_to_rotations(quat, angles)
+
+    def trial_rackets(self, target: CharacterFrame, mask: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+        """Racket head centres (N, 3) and orientations (N, 4) after one control step toward
+        `target`, with nothing changed: the physics world's look ahead for the face aim. Only the
+        bodies of `mask` are tried; the others, and any body the trial loses, keep their racket."""
+        centre, quat = self.frame.racket_centre.clone(), self.frame.racket_quat.clone()
+        worlds = np.flatnonzero(mask)
+        if not len(worlds):
+            return centre, quat
+        rows = torch.as_tensor(worlds)
+        ctrl = np.zeros((len(worlds), self.sim.model.nu))
+        self.tracker.act(self.sim.get_state().rows(worlds), target.root_pos[rows].double(), target.rotations[rows].double(), ctrl)
+        ok = np.isfinite(ctrl).all(1)
+        ctrl[~ok] = 0.0
+        tried_centre, tried_quat = self.character.racket_pose(*self._pose(self.sim.trial(worlds, ctrl)))
+        keep = torch.as_tensor(ok) & torch.isfinite(tried_centre).all(1) & torch.isfinite(tried_quat).all(1)
+        centre[rows[keep]], quat[rows[keep]] = tried_centre[keep], tried_quat[keep]
+        return centre, quat
+
     def step(self, target: CharacterFrame) -> CharacterFrame:
         """One control step of physics toward `target`; the simulated frame (its phase is the target's)."""
         self.tracker.act(self.sim.get_state(), target.root_pos.double(), target.rotations.double(), self.ctrl)
@@ -92,12 +118,7 @@ class SimulatedBody:
         self.ctrl[unreadable] = 0.0  # the tracker met a state it cannot read: no torque this step, reset below
         info = self.sim.step(self.ctrl)
         self.unstable += int(info.unstable.sum())
-        state = self.sim.get_state()
-        a = self.layout.root_qpos_adr
-        root = torch.as_tensor(state.qpos[:, a : a + 3], dtype=torch.float32)
-        quat = torch.as_tensor(state.qpos[:, a + 3 : a + 7], dtype=torch.float32)
-        angles = torch.as_tensor(state.qpos[:, self.layout.hinge_qpos_adr], dtype=torch.float32).reshape(len(root), -1, 3)
-        rotations = joint_angles_to_rotations(quat, angles)
+        root, rotations = self._pose(self.sim.get_state().qpos)
         self.frame = self.character.body_frame(root, rotations, target.phase, self.frame)
         # NaN guard: a body whose state or features stopped being finite starts again on its target.
         broken = unreadable | ~torch.isfinite(self.frame.features).all(1).numpy()

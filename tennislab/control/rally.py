@@ -21,7 +21,7 @@ from tqdm import tqdm
 from tennislab.control.balls import IDLE, INCOMING, BallRound, swept_heads
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
-from tennislab.control.face import aim_faces, sweep_ahead
+from tennislab.control.face import PHYSICS_FACE_AIM, FaceAim, aim_faces, sweep_ahead, within_reach
 from tennislab.control.physics import DEFAULT_TRACKER, SimulatedBody, require_tracker
 from tennislab.control.policy import Controller
 from tennislab.court.geometry import in_singles
@@ -137,10 +137,10 @@ class Rally:
         self.target_own[player, mask] = np.stack([self.rng.uniform(*task.target_x, k), self.rng.uniform(*task.target_y, k)], 1)
         self.topspin[player, mask] = self.rng.random(k) < task.topspin_target_fraction
 
-    def _court_frame(self, player: int, frame: CharacterFrame) -> tuple[np.ndarray, np.ndarray]:
-        """Racket head centre and quaternion of `player` in the court frame (float64)."""
-        centre = frame.racket_centre.double().numpy()
-        quat = frame.racket_quat.double()
+    def _court_frame(self, player: int, centre: torch.Tensor, quat: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Racket head centres and quaternions of `player` (in its own frame) in the court frame (float64)."""
+        centre = centre.double().numpy()
+        quat = quat.double()
         if player == 1:
             centre = centre * HALF_TURN
             quat = quat_multiply(HALF_TURN_QUAT.double().expand_as(quat), quat)
@@ -179,20 +179,27 @@ class Rally:
         self._record()
 
     def _aim_faces(self) -> None:
-        """The face aim (`face.aim_faces`) of the receivers whose controllers play with it, on
-        their characters' swings (the targets, in the physics world)."""
-        aiming = self.aiming[self.receiver][:, None]
+        """The face aim (`face.aim_faces`) of the receivers whose controllers play with it, on the
+        rackets that play: the characters' in the kinematic world, in the physics world the
+        simulated rackets of trial steps toward the turned targets (as `TennisEnv._aim_face`)."""
+        aiming = self.aiming[self.receiver]
+        befores = [b.frame for b in self.bodies] or [p.previous for p in self.players]
+        near = [aiming & (self.receiver == i) & within_reach(self.balls, self._court_frame(i, f.racket_centre, f.racket_quat)[0])
+                for i, f in enumerate(befores)]
 
         def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             heads = []
-            for i, player in enumerate(self.players):
-                mine = aiming & (self.receiver == i)[:, None]
+            for i, (player, before) in enumerate(zip(self.players, befores)):
+                mine = (aiming & (self.receiver == i))[:, None]
                 after = player.turn_stepped_racket(torch.as_tensor(np.where(mine, turn, 0.0), dtype=torch.float32))
-                heads.append(sweep_ahead(*self._court_frame(i, player.previous), *self._court_frame(i, after), self.substeps))
+                centre, quat = self.bodies[i].trial_rackets(after, near[i]) if self.bodies else (after.racket_centre, after.racket_quat)
+                heads.append(sweep_ahead(*self._court_frame(i, before.racket_centre, before.racket_quat),
+                                         *self._court_frame(i, centre, quat), self.substeps))
             far = (self.receiver == 1)[None, :, None]
             return np.where(far, heads[1][0], heads[0][0]), np.where(far, heads[1][1], heads[0][1])
 
-        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn)
+        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn,
+                                   PHYSICS_FACE_AIM if self.bodies else FaceAim())
 
     def _launch_feed(self, mask: np.ndarray) -> None:
         """The ball machine starts the next point on the courts of `mask`, to the near player."""
@@ -209,7 +216,8 @@ class Rally:
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _fly(self, before: list[CharacterFrame]) -> None:
-        heads = [swept_heads(*self._court_frame(i, before[i]), *self._court_frame(i, frame), self.substeps)
+        heads = [swept_heads(*self._court_frame(i, before[i].racket_centre, before[i].racket_quat),
+                             *self._court_frame(i, frame.racket_centre, frame.racket_quat), self.substeps)
                  for i, frame in enumerate(self.played)]
         far = (self.receiver == 1)[:, None]
         centres = np.where(far, heads[1][0], heads[0][0])

@@ -97,6 +97,10 @@ class SimState:
     racket_pos: np.ndarray  # (N, R, 3) racket head centres at the ball's time
     racket_quat: np.ndarray  # (N, R, 4) wxyz
 
+    def rows(self, worlds: np.ndarray) -> "SimState":
+        """The state of `worlds` alone (copies)."""
+        return SimState(**{f.name: getattr(self, f.name)[worlds].copy() for f in dataclasses.fields(self)})
+
 
 @dataclasses.dataclass
 class StepInfo:
@@ -296,6 +300,10 @@ class BatchedSim:
                 skip_checks=True, nstep=self.cfg.substeps, state=self._states, sensordata=self._sensors,
             )
             return
+        self._states[worlds], self._sensors[worlds] = self._roll(worlds, control, control_spec)
+
+    def _roll(self, worlds: np.ndarray, control: np.ndarray, control_spec: int) -> tuple[np.ndarray, np.ndarray]:
+        """(states, sensors) of `worlds` rolled through one control step from their current state."""
         count = len(worlds)
         states = np.empty((count, self.cfg.substeps, self.layout.size))
         sensors = np.empty((count, self.cfg.substeps, self.model.nsensordata))
@@ -303,8 +311,19 @@ class BatchedSim:
             self._models[:count], self._datas, np.ascontiguousarray(self._state[worlds]), control,
             control_spec=control_spec, skip_checks=True, nstep=self.cfg.substeps, state=states, sensordata=sensors,
         )
-        self._states[worlds] = states
-        self._sensors[worlds] = sensors
+        return states, sensors
+
+    def trial(self, worlds: np.ndarray, ctrl: np.ndarray) -> np.ndarray:
+        """(len(worlds), nq) where the bodies of `worlds` would be after one control step holding
+        `ctrl` (one row each), with nothing changed: a look ahead (the face aim of the physics world).
+        The ball is not flown, so a racket hit's push is not in it."""
+        worlds = np.asarray(worlds, dtype=int)
+        if not len(worlds):
+            return np.empty((0, self.model.nq))
+        ctrl = self._rows(ctrl, len(worlds), self.model.nu, "ctrl")
+        control = np.ascontiguousarray(np.broadcast_to(ctrl[:, None, :], (len(worlds), self.cfg.substeps, self.model.nu)))
+        states, _ = self._roll(worlds, control, _CTRL)
+        return states[:, -1, self.layout.qpos]
 
     def _push_rackets(
         self, worlds: np.ndarray, substep: int, racket: np.ndarray, impulse: np.ndarray, point: np.ndarray

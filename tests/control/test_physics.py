@@ -63,3 +63,69 @@ def test_a_body_left_past_the_fall_distance_gets_up_on_its_target(embedding):
     assert not torch.allclose(played.root_pos[1], target.root_pos[1], atol=1e-5)
     with pytest.raises(UserError, match="fall distance"):
         SimulatedBody(character, tracker, fall_distance_m=0.0)
+
+
+def test_a_trial_step_is_the_step_that_follows_and_changes_nothing(embedding):
+    """The physics world's face aim looks ahead by trial steps: the tried bodies' rackets are where
+    the real step toward the same target puts them, the bodies not tried keep theirs, and the
+    simulation is left as it was (a trial that moved a body would shift every later frame)."""
+    from pathlib import Path
+
+    from tennislab.control.character import KinematicCharacter
+    from tennislab.control.physics import SimulatedBody
+
+    tracker = Path(__file__).resolve().parents[2] / TRACKER
+    character = KinematicCharacter(embedding, 3)
+    character.reset(torch.arange(3), embedding.start_poses[:3].clone())
+    body = SimulatedBody(character, tracker)
+    gen = torch.Generator().manual_seed(0)
+    for _ in range(4):
+        character.step(torch.randn(3, embedding.latent_dim, generator=gen), torch.zeros(3, 3), torch.full((3, 3), float("nan")))
+        body.step(character.frame)
+    target = character.step(torch.randn(3, embedding.latent_dim, generator=gen), torch.zeros(3, 3), torch.full((3, 3), float("nan")))
+    state = body.sim.full_state()
+    held_centre = body.frame.racket_centre.clone()
+    centre, quat = body.trial_rackets(target, np.array([True, False, True]))
+    assert np.array_equal(body.sim.full_state(), state), "a trial changes no simulated state"
+    assert torch.equal(centre[1], held_centre[1]), "a body not tried keeps its racket"
+    played = body.step(target)
+    for w in (0, 2):
+        assert torch.allclose(centre[w], played.racket_centre[w], atol=1e-5)
+        assert abs(float(quat[w] @ played.racket_quat[w])) > 1 - 1e-5
+    assert not torch.allclose(played.racket_centre[1], held_centre[1], atol=1e-4), "the real step moves every body"
+
+
+def test_the_physics_worlds_face_aim_probes_the_simulated_racket(embedding, monkeypatch):
+    """In the physics world the face aim looks at the racket that plays: the sweep it is given
+    ends, for a body near its ball, where the simulated racket then is after the real step (not
+    where the kinematic target's racket is), and it gets the physics world's wider turns."""
+    import dataclasses
+    from pathlib import Path
+
+    import tennislab.control.env as env_module
+    from tennislab.control.face import PHYSICS_FACE_AIM
+
+    tracker = Path(__file__).resolve().parents[2] / TRACKER
+    task = stage_task(1, num_envs=2, launch_pool=8, world="physics", tracker=str(tracker), stagger_episodes=False)
+    constraints = dataclasses.replace(task.character.constraints, aim_face=True)
+    task = dataclasses.replace(task, character=dataclasses.replace(task.character, constraints=constraints))
+    env = TennisEnv(embedding, task)
+    for _ in range(3):
+        env.step(torch.zeros(2, env.num_actions))
+    seen = {}
+
+    def aim(balls, sweep, dt, held, cfg):
+        seen["heads"], seen["cfg"] = sweep(np.zeros((2, 3))), cfg
+        return np.zeros((2, 3))
+
+    monkeypatch.setattr(env_module, "aim_faces", aim)
+    monkeypatch.setattr(env_module, "within_reach", lambda balls, centres: np.array([True, False]))
+    before = env.player_frame.racket_centre.clone()
+    env.step(torch.zeros(2, env.num_actions))
+    centres, _ = seen["heads"]
+    k = env.substeps
+    assert seen["cfg"] is PHYSICS_FACE_AIM
+    assert np.allclose(centres[0], before.numpy(), atol=1e-5), "swept from the simulated racket"
+    assert np.allclose(centres[k, 0], env.player_frame.racket_centre[0].numpy(), atol=1e-5), "to where the step put it"
+    assert not np.allclose(centres[k, 0], env.character.frame.racket_centre[0].numpy(), atol=1e-3), "not the target's racket"
+    assert np.allclose(centres[k, 1], before[1].numpy(), atol=1e-6), "a body far from its ball is not tried"

@@ -127,7 +127,7 @@ def test_the_face_aim_turns_each_courts_receiver_and_sweeps_it_in_the_court_fram
     turn = np.array([[0.0, 0.3, 0.0], [0.2, 0.0, 0.1]])
     seen = {}
 
-    def aim(balls, sweep, dt, held):
+    def aim(balls, sweep, dt, held, cfg):
         seen["heads"] = sweep(turn)
         return turn
 
@@ -137,7 +137,7 @@ def test_the_face_aim_turns_each_courts_receiver_and_sweeps_it_in_the_court_fram
     k = rally.substeps
     for court, player in enumerate((0, 1)):
         turned = rally.players[player].frame
-        centre, quat = rally._court_frame(player, turned)
+        centre, quat = rally._court_frame(player, turned.racket_centre, turned.racket_quat)
         assert np.allclose(centres[k, court], centre[court], atol=1e-6) and np.allclose(np.abs((quats[k, court] * quat[court]).sum()), 1.0, atol=1e-6)
         assert rally.played[player] is turned, "the turned frame is what plays"
         plain = rally.players[player].turn_stepped_racket(torch.zeros(2, 3))

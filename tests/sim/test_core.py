@@ -42,6 +42,22 @@ def test_subset_reset_leaves_other_worlds_bit_identical(chain_model):
         np.testing.assert_allclose(got.time[mask], 3 / 30)
 
 
+def test_a_trial_step_is_bit_identical_to_the_step_and_changes_nothing(chain_model):
+    """`trial` is the physics world's look ahead (the face aim): it must be the step that follows
+    for the worlds it tries, one ctrl row each, and leave every world where it was."""
+    rng = np.random.default_rng(2)
+    with _sim(chain_model) as sim:
+        sim.step(_random_ctrl(chain_model, 6, rng))
+        ctrl = _random_ctrl(chain_model, 6, rng)
+        state = sim.full_state()
+        worlds = np.array([4, 1])
+        tried = sim.trial(worlds, ctrl[worlds])
+        np.testing.assert_array_equal(sim.full_state(), state)
+        assert sim.trial(np.array([], int), ctrl[:0]).shape == (0, chain_model.nq)
+        sim.step(ctrl)
+        np.testing.assert_array_equal(tried, sim.get_state().qpos[worlds])
+
+
 @pytest.mark.parametrize("hz", [120, 360])
 def test_batched_step_equals_sequential_mj_step(chain_model, hz):
     """Each world matches its own mj_step loop (qacc_warmstart cleared per control step, as rollout does)."""
