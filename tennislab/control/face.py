@@ -159,9 +159,9 @@ class FaceAim:
 PHYSICS_FACE_AIM = FaceAim(max_turn_deg=90.0)
 """The physics world's face aim: the simulated racket follows a turned target late (its trial step
 shows only part of the turn at the frame's end), so the target may turn further. On the shipped
-rh1's 16-session physics sample (2026-12-21): 65 hits and 8 in with 90 degrees, 57 and 4 with 60,
-58 and 5 with 120 (and a 60-degree solve); six passes instead of three did not help (50 / 6 at 60,
-56 / 5 at 90)."""
+rh1's 16-session physics sample (2026-12-21): 61-65 hits and 5-8 in with 90 degrees, 57 and 4 with
+60, 58 and 5 with 120; six passes instead of three: 50 / 6 at 60, 56 / 5 at 90. All within chance
+at 240 balls (the same sessions differ by a few hits between torch thread counts)."""
 
 
 def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
