@@ -145,3 +145,32 @@ def test_the_face_aim_turns_each_courts_receiver_and_sweeps_it_in_the_court_fram
         assert quat_geodesic(turned.racket_quat[court], want) < 1e-3, "the receiver's racket turned in its own head frame"
         other = 1 - court
         assert torch.allclose(turned.racket_quat[other], plain.racket_quat[other]), "the player not receiving is not turned"
+
+
+def test_the_physics_rallys_face_aim_sweeps_the_simulated_rackets(tiny_checkpoint, monkeypatch):
+    """In a physics rally the receiver's sweep ends where its simulated racket is after the real
+    step (trial steps toward the turned target), in the court frame, with the physics world's aim."""
+    import tennislab.control.rally as rally_module
+    from tennislab.control.face import PHYSICS_FACE_AIM
+
+    c = Controller.load(tiny_checkpoint).with_face_aim(True)
+    rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=2.0, world="physics"))
+    rally.receiver[:] = [0, 1]
+    seen = {}
+
+    def aim(balls, sweep, dt, held, cfg):
+        seen["heads"], seen["cfg"] = sweep(np.zeros((2, 3))), cfg
+        return np.zeros((2, 3))
+
+    monkeypatch.setattr(rally_module, "aim_faces", aim)
+    monkeypatch.setattr(rally_module, "within_reach", lambda balls, centres: np.ones(2, bool))
+    rally.step()
+    centres, _ = seen["heads"]
+    k = rally.substeps
+    assert seen["cfg"] is PHYSICS_FACE_AIM
+    for court, player in enumerate((0, 1)):
+        played = rally.played[player]
+        centre, _ = rally._court_frame(player, played.racket_centre, played.racket_quat)
+        assert np.allclose(centres[k, court], centre[court], atol=1e-5), "the receiver's simulated racket after the step"
+        target, _ = rally._court_frame(player, rally.players[player].frame.racket_centre, rally.players[player].frame.racket_quat)
+        assert not np.allclose(centres[k, court], target[court], atol=1e-3), "not its target's racket"
