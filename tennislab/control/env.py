@@ -325,15 +325,15 @@ class TennisEnv:
         world the simulated racket a trial step toward each turned target gives (the body follows
         its target late, so a turn of the target reaches the simulated face only in part)."""
         before = self.character.previous if self.body is None else self.body.frame
-        near = within_reach(self.balls, before.racket_centre.double().numpy())
+        aim = FaceAim() if self.body is None else PHYSICS_FACE_AIM
+        near = within_reach(self.balls, before.racket_centre.double().numpy(), aim.frames)
 
         def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             after = self.character.turn_stepped_racket(torch.as_tensor(turn, dtype=torch.float32))
             centre, quat = (after.racket_centre, after.racket_quat) if self.body is None else self.body.trial_rackets(after, near)
-            return sweep_ahead(before.racket_centre, before.racket_quat, centre, quat, self.substeps)
+            return sweep_ahead(before.racket_centre, before.racket_quat, centre, quat, self.substeps, aim.frames)
 
-        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn,
-                                   FaceAim() if self.body is None else PHYSICS_FACE_AIM)
+        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn, aim)
         return self.character.frame
 
     def _fly(self, before: CharacterFrame, after: CharacterFrame) -> None:

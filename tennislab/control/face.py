@@ -133,8 +133,9 @@ def solve_turns(contact: dict[str, np.ndarray], target: np.ndarray, side: np.nda
 
 
 HeadSweep = Callable[[np.ndarray], tuple[np.ndarray, np.ndarray]]
-"""turn (N, 3) -> the racket heads swept through this frame and, extrapolated, the next, with the
-turn applied at this frame's end: (2k+1, N, 3) centres and (2k+1, N, 4) quaternions"""
+"""turn (N, 3) -> the racket heads swept through this frame and, extrapolated, the next ones
+(`FaceAim.frames` in all), with the turn applied at this frame's end: (frames k + 1, N, 3) centres
+and (frames k + 1, N, 4) quaternions"""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,6 +154,8 @@ class FaceAim:
     over a few frames after the shot)"""
     min_turn_deg: float = 0.5
     """a turn going back ends when it is smaller than this"""
+    frames: int = 2
+    """frames looked over for a contact: this one and, extrapolated, the ones after it"""
     solve: FaceSolve = FaceSolve()
 
 
@@ -171,20 +174,25 @@ def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.nd
     return 2.0 * c1 - c0, quat_normalize(step).numpy()
 
 
-def sweep_ahead(c0, q0, c1, q1, substeps: int) -> tuple[np.ndarray, np.ndarray]:
+def sweep_ahead(c0, q0, c1, q1, substeps: int, frames: int = 2) -> tuple[np.ndarray, np.ndarray]:
     """Racket heads (centres (N, 3), quaternions (N, 4)) of two frames swept through the frame
-    between them and the next, extrapolated: what `aim_faces` probes."""
+    between them and `frames` - 1 more, extrapolated: what `aim_faces` probes."""
     c0, q0, c1, q1 = (np.asarray(v, dtype=np.float64) for v in (c0, q0, c1, q1))
-    now = swept_heads(c0, q0, c1, q1, substeps)
-    then = swept_heads(c1, q1, *extrapolated_heads(c0, q0, c1, q1), substeps)
-    return np.concatenate([now[0], then[0][1:]]), np.concatenate([now[1], then[1][1:]])
+    centres, quats = swept_heads(c0, q0, c1, q1, substeps)
+    centres, quats = [centres], [quats]
+    for _ in range(frames - 1):
+        c0, q0, (c1, q1) = c1, q1, extrapolated_heads(c0, q0, c1, q1)
+        then = swept_heads(c0, q0, c1, q1, substeps)
+        centres.append(then[0][1:])
+        quats.append(then[1][1:])
+    return np.concatenate(centres), np.concatenate(quats)
 
 
-def within_reach(balls: BallRound, centres: np.ndarray, metres: float = 6.0) -> np.ndarray:
-    """(N,) incoming balls within `metres` of racket heads `centres` (N, 3): the only ones a racket
-    can meet in the two frames `aim_faces` looks over (a 40 m/s ball and a 30 m/s head close about
-    4.7 m in them), so the physics world's trial steps are run for these alone."""
-    return (balls.state == INCOMING) & (np.linalg.norm(balls.pos - centres, axis=1) < metres)
+def within_reach(balls: BallRound, centres: np.ndarray, frames: int) -> np.ndarray:
+    """(N,) incoming balls a racket head at `centres` (N, 3) could meet in the `frames` frames
+    `aim_faces` looks over: within 3 m a frame (a 40 m/s ball and a 30 m/s head close 2.3 m in a
+    30 Hz frame), so the physics world's trial steps are run for these alone."""
+    return (balls.state == INCOMING) & (np.linalg.norm(balls.pos - centres, axis=1) < 3.0 * frames)
 
 
 def _shot_score(balls: BallRound, rows: np.ndarray, contact: dict[str, np.ndarray]) -> np.ndarray:
@@ -208,7 +216,7 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
     turn = np.where((balls.state == INCOMING)[:, None], held, released)
     applied = turn
     centres, quats = sweep(turn)
-    frames = 2
+    frames = cfg.frames
     substeps = (len(centres) - 1) // frames
     will_hit, contact, when = balls.probe(centres, quats, dt)
     turn = np.where(will_hit[:, None], turn, released)

@@ -184,7 +184,8 @@ class Rally:
         simulated rackets of trial steps toward the turned targets (as `TennisEnv._aim_face`)."""
         aiming = self.aiming[self.receiver]
         befores = [b.frame for b in self.bodies] or [p.previous for p in self.players]
-        near = [aiming & (self.receiver == i) & within_reach(self.balls, self._court_frame(i, f.racket_centre, f.racket_quat)[0])
+        aim = PHYSICS_FACE_AIM if self.bodies else FaceAim()
+        near = [aiming & (self.receiver == i) & within_reach(self.balls, self._court_frame(i, f.racket_centre, f.racket_quat)[0], aim.frames)
                 for i, f in enumerate(befores)]
 
         def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -194,12 +195,11 @@ class Rally:
                 after = player.turn_stepped_racket(torch.as_tensor(np.where(mine, turn, 0.0), dtype=torch.float32))
                 centre, quat = self.bodies[i].trial_rackets(after, near[i]) if self.bodies else (after.racket_centre, after.racket_quat)
                 heads.append(sweep_ahead(*self._court_frame(i, before.racket_centre, before.racket_quat),
-                                         *self._court_frame(i, centre, quat), self.substeps))
+                                         *self._court_frame(i, centre, quat), self.substeps, aim.frames))
             far = (self.receiver == 1)[None, :, None]
             return np.where(far, heads[1][0], heads[0][0]), np.where(far, heads[1][1], heads[0][1])
 
-        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn,
-                                   PHYSICS_FACE_AIM if self.bodies else FaceAim())
+        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn, aim)
 
     def _launch_feed(self, mask: np.ndarray) -> None:
         """The ball machine starts the next point on the courts of `mask`, to the near player."""

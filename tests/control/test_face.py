@@ -124,3 +124,24 @@ def test_the_face_aim_turns_a_racket_back_when_no_ball_is_met():
     for _ in range(20):
         turn = aim_faces(balls, sweep, DT, turn)
     assert not turn.any(), "a turn going back ends"
+
+
+def test_the_sweep_ahead_extrapolates_steady_motion_over_any_number_of_frames():
+    """The frames looked over after this one continue its motion: a head moving and spinning at a
+    steady rate is where it would really be at the end of each extrapolated frame."""
+    rng = np.random.default_rng(4)
+    step = Rotation.from_rotvec([0.0, 0.2, 0.1])
+    start = Rotation.from_rotvec(rng.normal(size=3) * 0.5)
+
+    def wxyz(r):
+        x, y, z, w = r.as_quat()
+        return np.array([[w, x, y, z]])
+
+    c0, v = np.array([[0.0, -11.0, 1.0]]), np.array([[0.3, 0.1, -0.05]])
+    centres, quats = sweep_ahead(c0, wxyz(start), c0 + v, wxyz(step * start), SUBSTEPS, frames=3)
+    assert centres.shape == (3 * SUBSTEPS + 1, 1, 3) and quats.shape == (3 * SUBSTEPS + 1, 1, 4)
+    for f in (1, 2, 3):
+        assert np.allclose(centres[f * SUBSTEPS], c0 + f * v)
+        assert abs(float((quats[f * SUBSTEPS] * wxyz(step ** f * start)).sum())) > 1 - 1e-9
+    two = sweep_ahead(c0, wxyz(start), c0 + v, wxyz(step * start), SUBSTEPS)
+    assert np.allclose(two[0], centres[: 2 * SUBSTEPS + 1]) and np.allclose(two[1], quats[: 2 * SUBSTEPS + 1])

@@ -119,7 +119,7 @@ def test_the_physics_worlds_face_aim_probes_the_simulated_racket(embedding, monk
         return np.zeros((2, 3))
 
     monkeypatch.setattr(env_module, "aim_faces", aim)
-    monkeypatch.setattr(env_module, "within_reach", lambda balls, centres: np.array([True, False]))
+    monkeypatch.setattr(env_module, "within_reach", lambda balls, centres, frames: np.array([True, False]))
     before = env.player_frame.racket_centre.clone()
     env.step(torch.zeros(2, env.num_actions))
     centres, _ = seen["heads"]

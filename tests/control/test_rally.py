@@ -163,7 +163,7 @@ def test_the_physics_rallys_face_aim_sweeps_the_simulated_rackets(tiny_checkpoin
         return np.zeros((2, 3))
 
     monkeypatch.setattr(rally_module, "aim_faces", aim)
-    monkeypatch.setattr(rally_module, "within_reach", lambda balls, centres: np.ones(2, bool))
+    monkeypatch.setattr(rally_module, "within_reach", lambda balls, centres, frames: np.ones(2, bool))
     rally.step()
     centres, _ = seen["heads"]
     k = rally.substeps
