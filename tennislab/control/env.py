@@ -326,7 +326,7 @@ class TennisEnv:
         its target late, so a turn of the target reaches the simulated face only in part)."""
         before = self.character.previous if self.body is None else self.body.frame
         aim = FaceAim() if self.body is None else PHYSICS_FACE_AIM
-        near = within_reach(self.balls, before.racket_centre.double().numpy(), aim.frames)
+        near = None if self.body is None else within_reach(self.balls, before.racket_centre.double().numpy(), aim.frames)
 
         def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             after = self.character.turn_stepped_racket(torch.as_tensor(turn, dtype=torch.float32))

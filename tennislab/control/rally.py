@@ -185,8 +185,9 @@ class Rally:
         aiming = self.aiming[self.receiver]
         befores = [b.frame for b in self.bodies] or [p.previous for p in self.players]
         aim = PHYSICS_FACE_AIM if self.bodies else FaceAim()
+        # the bodies the physics world's trial steps are run for
         near = [aiming & (self.receiver == i) & within_reach(self.balls, self._court_frame(i, f.racket_centre, f.racket_quat)[0], aim.frames)
-                for i, f in enumerate(befores)]
+                for i, f in enumerate(befores)] if self.bodies else []
 
         def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             heads = []
