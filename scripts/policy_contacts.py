@@ -12,7 +12,11 @@ the environment scores returns with, it counts the contacts that some face withi
 the one they had would have landed in (a 5-degree grid of tilts), and those that a roll of the
 face about the shaft alone would have.
 
-Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023]
+It also solves each contact's own face (`face.solve_turns` on the exact contact state the
+environment keeps, `BallRound.contact`) and reports the turn still needed there: with the face aim
+on (`--aim-face True`), how far the racket that played was from the face the aim looks for.
+
+Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023] [--aim-face True|False]
 Prints one JSON object. About two minutes on one core for 32 kinematic sessions.
 """
 
@@ -26,7 +30,7 @@ import numpy as np
 import torch
 
 from tennislab.control.env import TennisEnv
-from tennislab.control.face import return_shot
+from tennislab.control.face import return_shot, solve_turns
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import protocol_task
 from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_to_matrix
@@ -45,7 +49,8 @@ def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
 def contacts(controller: Controller, world: str, sessions: int, seed: int, balls: int = 15) -> tuple[dict[str, np.ndarray], TennisEnv]:
     """Every contact of `sessions` protocol sessions: the ball before its frame, the head's velocity over it, its axes after."""
     env = TennisEnv(controller.embedding, protocol_task(controller, sessions, balls, seed, world))
-    keep: dict[str, list] = {k: [] for k in ("ball_pos", "ball_vel", "ball_spin", "head_vel", "normal", "shaft", "target", "estimated_in")}
+    keep: dict[str, list] = {k: [] for k in ("ball_pos", "ball_vel", "ball_spin", "head_vel", "normal", "shaft", "target", "estimated_in",
+                                             "needed_turn_deg", "solved_in")}
     obs = env.observe()
     for _ in range(env.max_episode_length):
         pos, vel, spin, returned = env.balls.pos.copy(), env.balls.vel.copy(), env.balls.spin.copy(), env.balls.returned.copy()
@@ -61,6 +66,10 @@ def contacts(controller: Controller, world: str, sessions: int, seed: int, balls
                             ("normal", axes[:, :, 2]), ("shaft", axes[:, :, 0]), ("target", env.target[new]),
                             ("estimated_in", env.balls.estimated_in[new])):
             keep[name].append(value)
+        at = {key: value[new] for key, value in env.balls.contact.items()}
+        solved = solve_turns(at, env.balls.shots["target"][new], -env.balls.side[new], env.balls.head, env.balls.estimate_flight)
+        keep["needed_turn_deg"].append(np.degrees(np.linalg.norm(solved.turn, axis=1)))
+        keep["solved_in"].append(solved.lands_in)
     return {k: np.concatenate(v) if v else np.zeros((0, 3)) for k, v in keep.items()}, env
 
 
@@ -70,9 +79,11 @@ def main() -> None:
     parser.add_argument("--world", choices=("kinematic", "physics"), default="kinematic")
     parser.add_argument("--sessions", type=int, default=32)
     parser.add_argument("--seed", type=int, default=2023)
+    parser.add_argument("--aim-face", choices=("True", "False"), default=None, help="unset: as the controller was trained")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    c, env = contacts(Controller.load(args.checkpoint), args.world, args.sessions, args.seed)
+    aim = None if args.aim_face is None else args.aim_face == "True"
+    c, env = contacts(Controller.load(args.checkpoint).with_constraints(aim), args.world, args.sessions, args.seed)
     m = len(c["normal"])
     if m == 0:
         print(json.dumps({"checkpoint": str(args.checkpoint), "world": args.world, "hits": 0}))
@@ -96,7 +107,8 @@ def main() -> None:
             by_face |= lands_in(_rotate(rolled, across, b))
     cos_rel = -np.einsum("ij,ij->i", normal, rel) / np.linalg.norm(rel, axis=1)
     print(json.dumps({
-        "checkpoint": str(args.checkpoint), "world": args.world, "sessions": args.sessions, "seed": args.seed, "hits": m,
+        "checkpoint": str(args.checkpoint), "world": args.world, "sessions": args.sessions, "seed": args.seed,
+        "aim_face": env.cfg.character.constraints.aim_face, "hits": m,
         "head_speed_m_s": _quantiles(np.linalg.norm(c["head_vel"], axis=1)),
         "head_velocity_median_m_s": np.median(c["head_vel"], 0).round(2).tolist(),
         "face_elevation_deg": _quantiles(np.degrees(np.arcsin(np.clip(normal[:, 2], -1, 1)))),
@@ -105,6 +117,9 @@ def main() -> None:
         "estimated_in": int(c["estimated_in"].sum()),
         "in_with_a_face_within_40_deg": int(by_face.sum()),
         "in_with_a_roll_about_the_shaft_within_40_deg": int(by_roll.sum()),
+        "solved_at_contact_in": int(c["solved_in"].sum()),
+        "turn_still_needed_deg": _quantiles(c["needed_turn_deg"]),
+        "turn_still_needed_where_solved_in_deg": _quantiles(c["needed_turn_deg"][c["solved_in"]]) if c["solved_in"].any() else None,
     }, indent=1))
 
 

@@ -290,6 +290,18 @@ class BallRound:
             rows, pos, vel, spin = rows[left], p1[left], v1[left], w1[left]
         return will_hit, contact, when
 
+    def path(self, steps: int, dt: float) -> np.ndarray:
+        """(steps + 1, N, 3) where the incoming balls fly over the next `steps` substeps if nothing
+        meets them (NaN rows: no incoming ball), changing nothing: what the racket reach aims at."""
+        out = np.full((steps + 1, self.n, 3), np.nan)
+        rows = np.flatnonzero(self.state == INCOMING)
+        pos, vel, spin = self.pos[rows], self.vel[rows], self.spin[rows]
+        out[0, rows] = pos
+        for i in range(steps):
+            pos, vel, spin, _ = self.flight.step(pos, vel, spin, dt)
+            out[i + 1, rows] = pos
+        return out
+
     def fly_frame(self, centres: np.ndarray, quats: np.ndarray, dt: float, root_xy: np.ndarray, stroke: np.ndarray) -> np.ndarray:
         """One control frame: a physics step between each consecutive pair of the head poses
         `centres` (k+1, N, 3), `quats` (k+1, N, 4) (see `swept_heads`), each of dt seconds;

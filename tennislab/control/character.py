@@ -61,6 +61,9 @@ class ConstraintConfig:
     """beyond the paper: on the frame the racket meets the ball, turn it about its head centre so
     the return goes toward its target (`tennislab.control.face.aim_faces`, solved on the task's own
     impact and bounce estimate, on the frame the target swing meets it in the physics world)"""
+    reach_ball: bool = False
+    """beyond the paper: when the racket would just miss its ball, move the head centre onto the
+    ball's path, the swing arm following by IK (`tennislab.control.reach.reach_balls`)"""
     two_hand_grip: bool = True
     """two-handed players: the free hand goes onto the handle by IK of its arm"""
     grip_reach_m: float = 0.35
@@ -199,18 +202,27 @@ class KinematicCharacter:
         self._stepped = (decoded.root_pos, rotations, decoded.phase, ball_pos, self.frame)
         return self.frame
 
+    @property
+    def stepped(self) -> CharacterFrame:
+        """The frame of the last `step`, before any `turn_stepped_racket`."""
+        if self._stepped is None:
+            raise RuntimeError("no step yet")
+        return self._stepped[4]
+
     @torch.no_grad()
-    def turn_stepped_racket(self, turn: Tensor) -> CharacterFrame:
+    def turn_stepped_racket(self, turn: Tensor, shift: Optional[Tensor] = None) -> CharacterFrame:
         """The frame of the last `step` again with each racket also turned by rotation vector turn
-        (N, 3) in its head frame, about its head centre (`turn_racket`; zero rows stay as they
-        were), the constraints applied after it (the free hand follows the turned handle). Each
-        call starts from the step's own frame, so a turn can be tried and taken back."""
+        (N, 3) in its head frame, about its head centre, and that centre moved by `shift` (N, 3,
+        world frame; `turn_racket`; zero rows stay as they were), the constraints applied after it
+        (the free hand follows the turned handle). Each call starts from the step's own frame, so
+        a turn can be tried and taken back."""
         if self._stepped is None:
             raise RuntimeError("turn_stepped_racket needs a step first")
         root, rotations, phase, ball_pos, stepped = self._stepped
-        # No turn (most frames the face aim probes): the step's own frame, not a second FK pass.
-        self.frame = (stepped if not bool(turn.abs().amax() > 1e-7) else
-                      self._finish(root, self.turn_racket(root, rotations, turn), phase, None, ball_pos, self.previous))
+        moved = bool(turn.abs().amax() > 1e-7) or (shift is not None and bool(shift.abs().amax() > 1e-7))
+        # Nothing to move (most frames the aims probe): the step's own frame, not a second FK pass.
+        self.frame = (stepped if not moved else
+                      self._finish(root, self.turn_racket(root, rotations, turn, shift), phase, None, ball_pos, self.previous))
         return self.frame
 
     def apply_corrections(self, rotations: Tensor, corrections: Tensor) -> Tensor:
@@ -231,17 +243,23 @@ class KinematicCharacter:
         angles = quat_to_euler_xyz(rotations[..., self.corrected_joints, :])[..., self.correction_rows, self.correction_axes]
         return self._within_limits(angles) / self.cfg.correction_scale
 
-    def turn_racket(self, root: Tensor, rotations: Tensor, turn: Tensor) -> Tensor:
+    def turn_racket(self, root: Tensor, rotations: Tensor, turn: Tensor, shift: Optional[Tensor] = None) -> Tensor:
         """Local rotations with each racket turned by rotation vector turn (N, 3), in its head
-        frame, about its head centre: the wrist takes the turned orientation and the swing arm's
-        shoulder and elbow put the wrist where that keeps the head centre (two-bone IK; beyond the
-        arm's reach the centre moves by the shortfall). Rows with no turn are left exactly."""
-        rows = torch.nonzero(turn.abs().amax(-1) > 1e-7).squeeze(-1)
+        frame, about its head centre, and that centre moved by `shift` (N, 3, world frame; None:
+        kept): the wrist takes the turned orientation and the swing arm's shoulder and elbow put
+        the wrist where that puts the head centre (two-bone IK; beyond the arm's reach the centre
+        falls short by the shortfall). Rows with no turn and no shift are left exactly."""
+        moving = turn.abs().amax(-1) > 1e-7
+        if shift is not None:
+            moving |= shift.abs().amax(-1) > 1e-7
+        rows = torch.nonzero(moving).squeeze(-1)
         if not len(rows):
             return rotations
         positions, world = forward_kinematics(root[rows], rotations[rows], self.offsets)
         wrist_q = world[:, self.wrist]
         centre = positions[:, self.wrist] + quat_apply(wrist_q, self.head_in_wrist.expand(len(rows), 3))
+        if shift is not None:
+            centre = centre + shift[rows].to(centre.dtype)
         in_wrist = self.racket_quat_in_wrist.expand(len(rows), 4)
         # R' = R q with R = W Rw, so W' = W Rw q Rw^-1.
         turned_q = quat_multiply(wrist_q, quat_multiply(in_wrist, quat_multiply(axis_angle_to_quat(turn[rows]), quat_conjugate(in_wrist))))

@@ -33,6 +33,8 @@ import torch
 from tennislab.control.balls import INCOMING, BallRound, BallRules, swept_heads
 from tennislab.control.character import CharacterConfig, CharacterFrame, KinematicCharacter
 from tennislab.control.face import PHYSICS_FACE_AIM, FaceAim, aim_faces, sweep_ahead, within_reach
+from tennislab.control.physics import Lead, SimulatedBody
+from tennislab.control.reach import BallReach, reach_balls
 from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
@@ -164,8 +166,6 @@ class TennisEnv:
         self.character = KinematicCharacter(embedding, n, cfg.character)
         self.body = None
         if cfg.world == "physics":
-            from tennislab.control.physics import SimulatedBody
-
             self.body = SimulatedBody(self.character, Path(cfg.tracker), cfg.body_physics_hz)
         humanoid = self.character.humanoid
         self.flight = ball_flight(cfg.surface, cfg.physics_hz)
@@ -190,6 +190,7 @@ class TennisEnv:
         self.target_topspin = np.ones(n, bool)
         self.prev_racket = torch.zeros(n, 3)
         self.face_turn = np.zeros((n, 3))
+        self.ball_shift = np.zeros((n, 3))
         """the face aim's racket turn on the last frame (`face.aim_faces`)"""
         self.sim_seconds = 0.0
         self._recording: Optional[dict] = None
@@ -229,6 +230,7 @@ class TennisEnv:
         self.prev_racket[envs] = self.player_frame.racket_centre[envs]
         self.balls.clear(mask)
         self.face_turn[mask] = 0.0
+        self.ball_shift[mask] = 0.0
         self.balls.frame[mask] = 0
         self.episode_length_buf[torch.as_tensor(envs)] = 0
         self.balls_launched[mask] = 0
@@ -295,10 +297,11 @@ class TennisEnv:
         gaze = torch.as_tensor(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan), dtype=torch.float32)
         self.prev_racket = before.racket_centre.clone()
         frame = self.character.step(latent, corrections, gaze)
-        if cfg.character.constraints.aim_face:
-            frame = self._aim_face()
+        lead = None
+        if cfg.character.constraints.aim_face or cfg.character.constraints.reach_ball:
+            frame, lead = self._aim_racket()
         if self.body is not None:
-            frame = self.body.step(frame)
+            frame = self.body.step(frame, lead)
         self._fly(before, frame)
         self.balls.frame += 1
         self.episode_length_buf += 1
@@ -319,22 +322,31 @@ class TennisEnv:
         self.sim_seconds += time.perf_counter() - t0
         return self.observe(), reward, terminated, truncated, info
 
-    def _aim_face(self) -> CharacterFrame:
-        """The character's frame with the face aim's turns (`face.aim_faces`) applied. They are
-        solved on the racket that plays: the character's in the kinematic world; in the physics
-        world the simulated racket a trial step toward each turned target gives (the body follows
-        its target late, so a turn of the target reaches the simulated face only in part)."""
+    def _aim_racket(self) -> tuple[CharacterFrame, Lead | None]:
+        """The character's frame with the racket reach (`reach.reach_balls`) and the face aim
+        (`face.aim_faces`) applied, as the constraints ask, and in the physics world the lead its
+        step takes. Both aim the racket that plays: the character's in the kinematic world; in the
+        physics world the simulated racket a trial step toward each moved target gives, the arm's
+        PD targets leading the move (`FaceAim.lead`: the body follows its target late, so a move
+        of the target alone reaches the simulated racket only in part)."""
+        constraints = self.cfg.character.constraints
         before = self.character.previous if self.body is None else self.body.frame
         aim = FaceAim() if self.body is None else PHYSICS_FACE_AIM
         near = None if self.body is None else within_reach(self.balls, before.racket_centre.double().numpy(), aim.frames)
+        lead = None if self.body is None else Lead(self.character.stepped, aim.lead)
+        dt = 1.0 / (self.fps * self.substeps)
 
-        def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            after = self.character.turn_stepped_racket(torch.as_tensor(turn, dtype=torch.float32))
-            centre, quat = (after.racket_centre, after.racket_quat) if self.body is None else self.body.trial_rackets(after, near)
+        def heads(turn: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            after = self.character.turn_stepped_racket(torch.as_tensor(turn, dtype=torch.float32), torch.as_tensor(shift, dtype=torch.float32))
+            centre, quat = (after.racket_centre, after.racket_quat) if self.body is None else self.body.trial_rackets(after, near, lead)
             return sweep_ahead(before.racket_centre, before.racket_quat, centre, quat, self.substeps, aim.frames)
 
-        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn, aim)
-        return self.character.frame
+        if constraints.reach_ball:
+            held_turn = np.where((self.balls.state == INCOMING)[:, None], self.face_turn, 0.0) if constraints.aim_face else np.zeros_like(self.face_turn)
+            self.ball_shift = reach_balls(self.balls, lambda shift: heads(held_turn, shift), dt, self.ball_shift, self.substeps, BallReach())
+        if constraints.aim_face:
+            self.face_turn = aim_faces(self.balls, lambda turn: heads(turn, self.ball_shift), dt, self.face_turn, aim)
+        return self.character.frame, lead
 
     def _fly(self, before: CharacterFrame, after: CharacterFrame) -> None:
         """The ball's substeps against the racket head swept from `before` to `after`."""

@@ -156,6 +156,9 @@ class FaceAim:
     """a turn going back ends when it is smaller than this"""
     frames: int = 2
     """frames looked over for a contact: this one and, extrapolated, the ones after it"""
+    lead: float = 1.0
+    """physics world: the simulated arm's PD targets move this many times the turned target's
+    change (`physics.Lead`), so that the turn reaches the simulated racket within the frame"""
     solve: FaceSolve = FaceSolve()
 
 

@@ -12,6 +12,7 @@ body here (a 57 g ball against the player's arm and a 0.3 kg racket).
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,14 @@ def require_tracker(path: Path) -> None:
     """Fail early, before any costly set-up, when the physics world's low-level policy is missing."""
     if not Path(path).is_file():
         raise UserError(f"the physics world needs a low-level tracker: {path} does not exist")
+
+
+@dataclasses.dataclass(frozen=True)
+class Lead:
+    """A change of the target the PD targets lead: `gain` times the target's change from `plain`."""
+
+    plain: CharacterFrame
+    gain: float
 
 
 class SimulatedBody:
@@ -93,17 +102,19 @@ class SimulatedBody:
         angles = torch.as_tensor(qpos[:, self.layout.hinge_qpos_adr], dtype=torch.float32).reshape(len(root), -1, 3)
         return root, joint_angles_to_rotations(quat, angles)
 
-    def trial_rackets(self, target: CharacterFrame, mask: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    def trial_rackets(self, target: CharacterFrame, mask: np.ndarray, lead: Lead | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Racket head centres (N, 3) and orientations (N, 4) after one control step toward
-        `target`, with nothing changed: the physics world's look ahead for the face aim. Only the
-        bodies of `mask` are tried; the others, and any body the trial loses, keep their racket."""
+        `target` (with `lead`, as `step` takes it), with nothing changed: the physics world's look
+        ahead for the face aim. Only the bodies of `mask` are tried; the others, and any body the
+        trial loses, keep their racket."""
         centre, quat = self.frame.racket_centre.clone(), self.frame.racket_quat.clone()
         worlds = np.flatnonzero(mask)
         if not len(worlds):
             return centre, quat
         rows = torch.as_tensor(worlds)
         ctrl = np.zeros((len(worlds), self.sim.model.nu))
-        self.tracker.act(self.sim.get_state().rows(worlds), target.root_pos[rows].double(), target.rotations[rows].double(), ctrl)
+        self.tracker.act(self.sim.get_state().rows(worlds), target.root_pos[rows].double(), target.rotations[rows].double(), ctrl,
+                         None if lead is None else (lead.plain.rotations[rows], lead.gain))
         ok = np.isfinite(ctrl).all(1)
         ctrl[~ok] = 0.0
         tried_centre, tried_quat = self.character.racket_pose(*self._pose(self.sim.trial(worlds, ctrl)))
@@ -111,9 +122,12 @@ class SimulatedBody:
         centre[rows[keep]], quat[rows[keep]] = tried_centre[keep], tried_quat[keep]
         return centre, quat
 
-    def step(self, target: CharacterFrame) -> CharacterFrame:
-        """One control step of physics toward `target`; the simulated frame (its phase is the target's)."""
-        self.tracker.act(self.sim.get_state(), target.root_pos.double(), target.rotations.double(), self.ctrl)
+    def step(self, target: CharacterFrame, lead: Lead | None = None) -> CharacterFrame:
+        """One control step of physics toward `target`; the simulated frame (its phase is the
+        target's). `lead`: the PD targets move `lead.gain` times the target's change from
+        `lead.plain` (the face aim's turn, given for this step alone)."""
+        self.tracker.act(self.sim.get_state(), target.root_pos.double(), target.rotations.double(), self.ctrl,
+                         None if lead is None else (lead.plain.rotations, lead.gain))
         unreadable = ~np.isfinite(self.ctrl).all(1)
         self.ctrl[unreadable] = 0.0  # the tracker met a state it cannot read: no torque this step, reset below
         info = self.sim.step(self.ctrl)

@@ -53,13 +53,14 @@ class Controller:
         return cls(actor=actor, embedding=MotionEmbedding.load(embedding_file), task=from_dict(TaskConfig, meta["env"]),
                    meta=meta, path=path, embedding_file=embedding_file)
 
-    def with_face_aim(self, on: bool | None) -> "Controller":
-        """This controller playing with the face aim on or off (`ConstraintConfig.aim_face`; None:
-        as it was trained)."""
-        if on is None:
+    def with_constraints(self, aim_face: bool | None = None, reach_ball: bool | None = None) -> "Controller":
+        """This controller playing with the face aim (`ConstraintConfig.aim_face`) and the racket
+        reach (`ConstraintConfig.reach_ball`) on or off; None: as it was trained."""
+        given = {name: on for name, on in (("aim_face", aim_face), ("reach_ball", reach_ball)) if on is not None}
+        if not given:
             return self
         character = self.task.character
-        constraints = dataclasses.replace(character.constraints, aim_face=on)
+        constraints = dataclasses.replace(character.constraints, **given)
         task = dataclasses.replace(self.task, character=dataclasses.replace(character, constraints=constraints))
         return dataclasses.replace(self, task=task)
 

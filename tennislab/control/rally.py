@@ -22,8 +22,9 @@ from tennislab.control.balls import IDLE, INCOMING, BallRound, swept_heads
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
 from tennislab.control.face import PHYSICS_FACE_AIM, FaceAim, aim_faces, sweep_ahead, within_reach
-from tennislab.control.physics import DEFAULT_TRACKER, SimulatedBody, require_tracker
+from tennislab.control.physics import DEFAULT_TRACKER, Lead, SimulatedBody, require_tracker
 from tennislab.control.policy import Controller
+from tennislab.control.reach import BallReach, reach_balls
 from tennislab.court.geometry import in_singles
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
@@ -125,8 +126,12 @@ class Rally:
         self.prev_racket = [f.racket_centre.clone() for f in self.played]
         self.aiming = np.array([c.task.character.constraints.aim_face for c in self.controllers])
         """which players (near, far) play with the face aim"""
+        self.reaching = np.array([c.task.character.constraints.reach_ball for c in self.controllers])
+        """which players (near, far) play with the racket reach"""
         self.face_turn = np.zeros((r, 3))
         """the face aim's racket turn of each court's receiver on the last frame"""
+        self.ball_shift = np.zeros((r, 3))
+        """the racket reach's head shift of each court's receiver on the last frame (court frame)"""
         self.history: dict[str, list] = {"root": [], "rot": [], "phase": [], "ball": []}
 
     # -- targets and frames -----------------------------------------------------------------------
@@ -163,10 +168,9 @@ class Rally:
             gaze = torch.as_tensor(np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan), dtype=torch.float32)
             self.prev_racket[i] = self.played[i].racket_centre.clone()
             player.step(latent, corrections, gaze)
-        if self.aiming.any():
-            self._aim_faces()
+        leads = self._aim_rackets() if (self.aiming | self.reaching).any() else [None] * len(self.players)
         for i, player in enumerate(self.players):
-            self.played[i] = self.bodies[i].step(player.frame) if self.bodies else player.frame
+            self.played[i] = self.bodies[i].step(player.frame, leads[i]) if self.bodies else player.frame
         self._fly(before)
         self.frame += 1
         self.balls.frame += 1
@@ -178,29 +182,40 @@ class Rally:
         self._judge()
         self._record()
 
-    def _aim_faces(self) -> None:
-        """The face aim (`face.aim_faces`) of the receivers whose controllers play with it, on the
-        rackets that play: the characters' in the kinematic world, in the physics world the
-        simulated rackets of trial steps toward the turned targets (as `TennisEnv._aim_face`)."""
-        aiming = self.aiming[self.receiver]
+    def _aim_rackets(self) -> list[Lead | None]:
+        """The racket reach (`reach.reach_balls`) and the face aim (`face.aim_faces`) of the
+        receivers whose controllers play with them, on the rackets that play: the characters' in
+        the kinematic world, in the physics world the simulated rackets of trial steps toward the
+        moved targets, the arms' PD targets leading the moves (as `TennisEnv._aim_racket`).
+        Returns each player's lead for its step."""
+        aiming, reaching = self.aiming[self.receiver], self.reaching[self.receiver]
         befores = [b.frame for b in self.bodies] or [p.previous for p in self.players]
         aim = PHYSICS_FACE_AIM if self.bodies else FaceAim()
         # the bodies the physics world's trial steps are run for
-        near = [aiming & (self.receiver == i) & within_reach(self.balls, self._court_frame(i, f.racket_centre, f.racket_quat)[0], aim.frames)
+        near = [(aiming | reaching) & (self.receiver == i) & within_reach(self.balls, self._court_frame(i, f.racket_centre, f.racket_quat)[0], aim.frames)
                 for i, f in enumerate(befores)] if self.bodies else []
+        leads = [Lead(p.stepped, aim.lead) if self.bodies else None for p in self.players]
+        dt = 1.0 / (self.fps * self.substeps)
 
-        def sweep(turn: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-            heads = []
+        def heads(turn: np.ndarray, shift: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+            swept = []
             for i, (player, before) in enumerate(zip(self.players, befores)):
-                mine = (aiming & (self.receiver == i))[:, None]
-                after = player.turn_stepped_racket(torch.as_tensor(np.where(mine, turn, 0.0), dtype=torch.float32))
-                centre, quat = self.bodies[i].trial_rackets(after, near[i]) if self.bodies else (after.racket_centre, after.racket_quat)
-                heads.append(sweep_ahead(*self._court_frame(i, before.racket_centre, before.racket_quat),
+                mine = (self.receiver == i)[:, None]
+                own_shift = shift * (HALF_TURN if i == 1 else 1.0)  # court frame -> the far player's own
+                after = player.turn_stepped_racket(torch.as_tensor(np.where(mine & aiming[:, None], turn, 0.0), dtype=torch.float32),
+                                                   torch.as_tensor(np.where(mine & reaching[:, None], own_shift, 0.0), dtype=torch.float32))
+                centre, quat = self.bodies[i].trial_rackets(after, near[i], leads[i]) if self.bodies else (after.racket_centre, after.racket_quat)
+                swept.append(sweep_ahead(*self._court_frame(i, before.racket_centre, before.racket_quat),
                                          *self._court_frame(i, centre, quat), self.substeps, aim.frames))
             far = (self.receiver == 1)[None, :, None]
-            return np.where(far, heads[1][0], heads[0][0]), np.where(far, heads[1][1], heads[0][1])
+            return np.where(far, swept[1][0], swept[0][0]), np.where(far, swept[1][1], swept[0][1])
 
-        self.face_turn = aim_faces(self.balls, sweep, 1.0 / (self.fps * self.substeps), self.face_turn, aim)
+        if reaching.any():
+            held_turn = np.where(((self.balls.state == INCOMING) & aiming)[:, None], self.face_turn, 0.0)
+            self.ball_shift = reach_balls(self.balls, lambda shift: heads(held_turn, shift), dt, self.ball_shift, self.substeps, BallReach())
+        if aiming.any():
+            self.face_turn = aim_faces(self.balls, lambda turn: heads(turn, self.ball_shift), dt, self.face_turn, aim)
+        return leads
 
     def _launch_feed(self, mask: np.ndarray) -> None:
         """The ball machine starts the next point on the courts of `mask`, to the near player."""
@@ -247,6 +262,7 @@ class Rally:
         self.balls.handoff(mask, target_court[mask], topspin[mask], root_xy[mask], new[mask])
         self.receiver[mask] = new[mask]
         self.face_turn[mask] = 0.0  # the turn was the hitter's
+        self.ball_shift[mask] = 0.0
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _judge(self) -> None:

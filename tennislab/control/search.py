@@ -391,7 +391,7 @@ def run(args: RefineArgs) -> dict:
         require_tracker(args.tracker)
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
-    controller = Controller.load(args.policy).with_face_aim(args.aim_face)
+    controller = Controller.load(args.policy).with_constraints(args.aim_face)
     embedding = controller.embedding
     state = read_checkpoint(args.policy)
     if args.labels == "face" and not (args.racket_turn or controller.task.character.racket_turn):

@@ -58,6 +58,9 @@ class EvalArgs:
     """turn the racket at contact so the return goes toward its target (beyond the paper:
     `tennislab.control.face.aim_faces`); off, the policy alone plays; unset, as the controller
     was trained (`--aim-face` of `control refine`)"""
+    reach_ball: Optional[bool] = None
+    """move the racket head onto a ball it would just miss (beyond the paper:
+    `tennislab.control.reach.reach_balls`); unset, as the controller was trained"""
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -131,7 +134,7 @@ def run(args: EvalArgs) -> dict:
     from tennislab.eval.metrics import motion_quality, summarize_sessions, write_report
 
     torch.set_num_threads(args.torch_threads)
-    controller = Controller.load(args.checkpoint).with_face_aim(args.aim_face)
+    controller = Controller.load(args.checkpoint).with_constraints(args.aim_face, args.reach_ball)
     if args.world == "physics" and not args.tracker.is_file():
         raise UserError(f"the physics world needs a low-level policy: {args.tracker} not found")
     shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records,
@@ -139,6 +142,7 @@ def run(args: EvalArgs) -> dict:
     metrics = {
         "checkpoint": str(args.checkpoint), "style": controller.style, "world": args.world,
         "aim_face": controller.task.character.constraints.aim_face,
+        "reach_ball": controller.task.character.constraints.reach_ball,
         "sessions": summarize_sessions(shots),
         **({"motion": motion_quality(records)} if records else {}),
     }

@@ -60,6 +60,9 @@ class RallyArgs:
     """both players turn the racket at contact so the return goes toward its target (beyond the
     paper: `tennislab.control.face.aim_faces`); off, the policies alone play; unset, each as its
     controller was trained (`--aim-face` of `control refine`)"""
+    reach_ball: Optional[bool] = None
+    """both players move the racket head onto a ball they would just miss (beyond the paper:
+    `tennislab.control.reach.reach_balls`); unset, each as its controller was trained"""
 
 
 def _controller(name: str) -> Controller:
@@ -77,7 +80,7 @@ def run(args: RallyArgs) -> dict:
 
     torch.set_num_threads(args.torch_threads)
     started = time.perf_counter()
-    near, far = (_controller(name).with_face_aim(args.aim_face) for name in (args.near, args.far))
+    near, far = (_controller(name).with_constraints(args.aim_face, args.reach_ball) for name in (args.near, args.far))
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,
                                          fall_distance_m=args.fall_distance_m))
@@ -86,6 +89,7 @@ def run(args: RallyArgs) -> dict:
     record = rally.record(court, shots)
     summary = {"near": near.style, "far": far.style, "world": args.world,
                "aim_face": {"near": near.task.character.constraints.aim_face, "far": far.task.character.constraints.aim_face},
+               "reach_ball": {"near": near.task.character.constraints.reach_ball, "far": far.task.character.constraints.reach_ball},
                "rallies": summarize_rallies(shots)}
     if rally.bodies:
         summary["falls"] = {"near": rally.bodies[0].falls, "far": rally.bodies[1].falls}

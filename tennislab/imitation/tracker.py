@@ -25,6 +25,7 @@ from tennislab.errors import UserError
 from tennislab.humanoid.builder import HumanoidConfig, HumanoidLayout
 from tennislab.imitation.env import trained_env_config
 from tennislab.imitation.tracking import BodyState, PlayerControl, TargetFrame, observation
+from tennislab.kinematics.fk import rotations_to_joint_angles
 from tennislab.rl.ppo import load_actor
 from tennislab.rl.vecenv import policy_observation
 from tennislab.sim.core import SimState
@@ -75,16 +76,22 @@ class LowLevelTracker:
         """(N, num_obs) policy input for this player in every world of `state`."""
         return self._inputs(state, target_root_pos, target_local_rot)[2]
 
-    def act(self, state: SimState, target_root_pos: torch.Tensor, target_local_rot: torch.Tensor, ctrl: np.ndarray) -> np.ndarray:
+    def act(self, state: SimState, target_root_pos: torch.Tensor, target_local_rot: torch.Tensor, ctrl: np.ndarray,
+            lead: tuple[torch.Tensor, float] | None = None) -> np.ndarray:
         """Write this player's controls for the next control step into `ctrl` (N, nu) and return it.
 
         target_root_pos (N, 3) and target_local_rot (N, 24, 4) (wxyz; joint 0 the pelvis in the
         world frame, the others relative to their parents) are the frame to reach one control
-        step from now. Other players' columns of ctrl are left as they are."""
+        step from now. Other players' columns of ctrl are left as they are. `lead` (plain local
+        rotations (N, 24, 4), gain): the PD targets move `gain` times the target's change from
+        that plain frame (`PlayerControl.lead`)."""
         body, target, obs = self._inputs(state, target_root_pos, target_local_rot)
         if ctrl.shape[0] != obs.shape[0]:
             raise UserError(f"ctrl has {ctrl.shape[0]} rows for {obs.shape[0]} worlds")
         with torch.inference_mode():
             actions = self.actor(policy_observation(obs))
         self.control.apply(body, target, actions, self.residual_scale, ctrl)
+        if lead is not None and lead[1] != 1.0:
+            _, plain = rotations_to_joint_angles(torch.as_tensor(lead[0], dtype=torch.float32))
+            self.control.lead(body, target.hinge, plain.reshape(len(ctrl), -1), lead[1], ctrl)
         return ctrl

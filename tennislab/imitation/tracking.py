@@ -176,6 +176,15 @@ class PlayerControl:
         wanted = state.angles + wrap_angle(target_hinge - state.angles) + offsets
         return torch.clamp(wanted, state.angles - math.pi / 2, state.angles + math.pi / 2)
 
+    def lead(self, state: BodyState, target_hinge: torch.Tensor, plain_hinge: torch.Tensor, gain: float, ctrl: np.ndarray) -> None:
+        """Move the PD targets in `ctrl` `gain` times as far as the target's hinges moved from
+        `plain_hinge` (N, 69) instead of once, within our angle +- pi/2: a change given to the
+        target for this step alone (the face aim's racket turn) is reached within the step, where
+        the overdamped PD joints (kd / kp = 0.1 s) would cover only about a third of it."""
+        ids = self.layout.pd_actuator_ids
+        wanted = torch.as_tensor(ctrl[:, ids], dtype=torch.float32) + (gain - 1.0) * wrap_angle(target_hinge - plain_hinge)
+        ctrl[:, ids] = torch.clamp(wanted, state.angles - math.pi / 2, state.angles + math.pi / 2).numpy()
+
     def residual_controls(self, root_quat: torch.Tensor, residual: torch.Tensor, scale: float) -> torch.Tensor:
         """Heading-frame force and torque actions -> ctrl of (world force, pelvis-frame torque)."""
         heading = quat_conjugate(heading_inverse(root_quat))

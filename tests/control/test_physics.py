@@ -24,8 +24,8 @@ def test_the_physics_world_plays_the_simulated_body_and_restarts_a_broken_one(em
     assert not torch.equal(env.player_frame.root_pos, env.character.frame.root_pos)
     real_act = body.tracker.act
 
-    def unreadable(state, root, rot, ctrl):
-        real_act(state, root, rot, ctrl)
+    def unreadable(state, root, rot, ctrl, *lead):
+        real_act(state, root, rot, ctrl, *lead)
         ctrl[0] = np.nan
 
     monkeypatch.setattr(body.tracker, "act", unreadable)
@@ -129,3 +129,46 @@ def test_the_physics_worlds_face_aim_probes_the_simulated_racket(embedding, monk
     assert np.allclose(centres[k, 0], env.player_frame.racket_centre[0].numpy(), atol=1e-5), "to where the step put it"
     assert not np.allclose(centres[k, 0], env.character.frame.racket_centre[0].numpy(), atol=1e-3), "not the target's racket"
     assert np.allclose(centres[k, 1], before[1].numpy(), atol=1e-6), "a body far from its ball is not tried"
+
+
+def test_a_lead_brings_the_simulated_racket_onto_a_turned_target(embedding):
+    """The physics world's face aim turns the target's racket for one step; the tracker alone
+    makes about a quarter of such a turn within the step. With the arm's PD targets leading the
+    turn (`Lead`), the simulated racket turns further along it, the trial step still equals the
+    real one, and a lead toward an unturned target changes nothing."""
+    from pathlib import Path
+
+    from tennislab.control.character import KinematicCharacter
+    from tennislab.control.physics import Lead, SimulatedBody
+    from tennislab.kinematics.rotations import quat_conjugate, quat_multiply, quat_to_axis_angle
+
+    tracker = Path(__file__).resolve().parents[2] / TRACKER
+    n = 4
+    character = KinematicCharacter(embedding, n)
+    character.reset(torch.arange(n), embedding.start_poses[torch.arange(n) % len(embedding.start_poses)].clone())
+    body = SimulatedBody(character, tracker)
+    gen = torch.Generator().manual_seed(0)
+    nan = torch.full((n, 3), float("nan"))
+    for _ in range(4):
+        character.step(torch.randn(n, embedding.latent_dim, generator=gen), torch.zeros(n, 3), nan)
+        body.step(character.frame)
+    character.step(torch.randn(n, embedding.latent_dim, generator=gen), torch.zeros(n, 3), nan)
+    plain = character.stepped
+    turn = torch.randn(n, 3, generator=gen)
+    turned = character.turn_stepped_racket(0.5 * turn / turn.norm(dim=1, keepdim=True))
+    wanted = quat_to_axis_angle(quat_multiply(turned.racket_quat, quat_conjugate(plain.racket_quat)))
+    every = np.ones(n, bool)
+    _, unturned = body.trial_rackets(plain, every)
+
+    def share_of_the_turn(lead: Lead | None) -> torch.Tensor:
+        _, quat = body.trial_rackets(turned, every, lead)
+        made = quat_to_axis_angle(quat_multiply(quat, quat_conjugate(unturned)))
+        return (made * wanted).sum(1) / (wanted * wanted).sum(1)
+
+    alone, led = share_of_the_turn(None), share_of_the_turn(Lead(plain, 3.0))
+    assert float(led.mean()) > float(alone.mean()) + 0.15, (led, alone)
+    _, no_turn = body.trial_rackets(plain, every, Lead(plain, 3.0))
+    assert torch.allclose(no_turn, unturned, atol=1e-5), "no turn, no lead"
+    _, tried = body.trial_rackets(turned, every, Lead(plain, 3.0))
+    played = body.step(turned, Lead(plain, 3.0))
+    assert (torch.abs((played.racket_quat * tried).sum(-1)) > 1 - 1e-5).all(), "the trial is the step"

@@ -121,7 +121,7 @@ def test_the_face_aim_turns_each_courts_receiver_and_sweeps_it_in_the_court_fram
     turn); the other player's racket is left alone."""
     import tennislab.control.rally as rally_module
 
-    c = Controller.load(tiny_checkpoint).with_face_aim(True)
+    c = Controller.load(tiny_checkpoint).with_constraints(True)
     rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=2.0))
     rally.receiver[:] = [0, 1]
     turn = np.array([[0.0, 0.3, 0.0], [0.2, 0.0, 0.1]])
@@ -153,7 +153,7 @@ def test_the_physics_rallys_face_aim_sweeps_the_simulated_rackets(tiny_checkpoin
     import tennislab.control.rally as rally_module
     from tennislab.control.face import PHYSICS_FACE_AIM
 
-    c = Controller.load(tiny_checkpoint).with_face_aim(True)
+    c = Controller.load(tiny_checkpoint).with_constraints(True)
     rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=2.0, world="physics"))
     rally.receiver[:] = [0, 1]
     seen = {}

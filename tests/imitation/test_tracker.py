@@ -77,6 +77,35 @@ def test_controls_are_clamped_and_fill_only_their_player(trained):
     sim.close()
 
 
+def test_a_lead_moves_the_pd_targets_gain_times_the_targets_change(trained):
+    """The face aim's lead: toward a target changed on a few hinges from a plain frame, the PD
+    targets move `gain` times that change (not once), only there, never past the +- pi/2 clamp;
+    a gain of 1 or an unchanged target leaves the controls as they were."""
+    env, path = trained
+    humanoid = HumanoidConfig(shape=env.bank.shape)
+    sim, (layout,) = make_sim([humanoid], SimConfig(num_worlds=2, nthread=1))
+    tracker = LowLevelTracker.load(path, humanoid, layout)
+    state = sim.get_state()
+    root_pos, root_quat, angles = (torch.as_tensor(x).float() for x in layout.get_pose(state.qpos))
+    plain = joint_angles_to_rotations(root_quat, angles.view(2, 23, 3))
+    changed = [60, 61, 62]  # one wrist's three hinges
+    turned_angles = angles.clone()
+    turned_angles[:, changed] += 0.1
+    turned = joint_angles_to_rotations(root_quat, turned_angles.view(2, 23, 3))
+    pd = layout.pd_actuator_ids
+    alone = tracker.act(state, root_pos, turned, np.zeros((2, sim.model.nu)))
+    led = tracker.act(state, root_pos, turned, np.zeros((2, sim.model.nu)), (plain, 3.0))
+    shift = led[:, pd] - alone[:, pd]
+    assert np.allclose(shift[:, changed], 0.2, atol=1e-4)
+    assert np.allclose(np.delete(shift, changed, axis=1), 0.0, atol=1e-5)
+    assert np.array_equal(tracker.act(state, root_pos, turned, np.zeros((2, sim.model.nu)), (plain, 1.0)), alone)
+    assert np.allclose(tracker.act(state, root_pos, plain, np.zeros((2, sim.model.nu)), (plain, 3.0)),
+                       tracker.act(state, root_pos, plain, np.zeros((2, sim.model.nu))), atol=1e-5)
+    far = tracker.act(state, root_pos, turned, np.zeros((2, sim.model.nu)), (plain, 100.0))
+    assert np.allclose(far[:, pd][:, changed], angles[:, changed].numpy() + math.pi / 2, atol=1e-5)
+    sim.close()
+
+
 def test_a_resting_policy_holds_both_players_on_their_standing_targets(trained):
     env, path = trained
     humanoid = HumanoidConfig(shape=env.bank.shape)
