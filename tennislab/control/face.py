@@ -162,12 +162,13 @@ class FaceAim:
     solve: FaceSolve = FaceSolve()
 
 
-PHYSICS_FACE_AIM = FaceAim(max_turn_deg=90.0)
-"""The physics world's face aim: the simulated racket follows a turned target late (its trial step
-shows only part of the turn at the frame's end), so the target may turn further. On the shipped
-rh1's 16-session physics sample (2026-12-21): 61-65 hits and 5-8 in with 90 degrees, 57 and 4 with
-60, 58 and 5 with 120; six passes instead of three: 50 / 6 at 60, 56 / 5 at 90. All within chance
-at 240 balls (the same sessions differ by a few hits between torch thread counts)."""
+PHYSICS_FACE_AIM = FaceAim(max_turn_deg=60.0, lead=3.0, passes=6)
+"""The physics world's face aim (and racket reach): the simulated arm follows a moved target late,
+about a quarter of a one-step racket turn within the step (the tracker's PD joints are
+overdamped, kd / kp = 0.1 s), so its PD targets lead the move threefold (about 0.6 of the turn;
+measured on the shipped rh1, 2026-12-22), and six passes correct what is left. On rh1's 16-session
+physics sample, turning the target up to 90 degrees with no lead (session 19) gave 51-61 hits and
+3-5 in; this aim 56 and 10, and 111 and 18 on 32 more sessions (README)."""
 
 
 def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

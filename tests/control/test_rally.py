@@ -174,3 +174,30 @@ def test_the_physics_rallys_face_aim_sweeps_the_simulated_rackets(tiny_checkpoin
         assert np.allclose(centres[k, court], centre[court], atol=1e-5), "the receiver's simulated racket after the step"
         target, _ = rally._court_frame(player, rally.players[player].frame.racket_centre, rally.players[player].frame.racket_quat)
         assert not np.allclose(centres[k, court], target[court], atol=1e-3), "not its target's racket"
+
+
+def test_the_reach_moves_each_courts_receiver_by_a_court_frame_shift(tiny_checkpoint, monkeypatch):
+    """Rallies give the reach shifts in the court frame, where the ball flies: the far player's
+    racket moves by the same court-frame shift as the near one's (its own frame is a half turn),
+    and the player not receiving stays where it was."""
+    import tennislab.control.rally as rally_module
+
+    c = Controller.load(tiny_checkpoint).with_constraints(reach_ball=True)
+    rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=2.0))
+    rally.receiver[:] = [0, 1]
+    shift = np.array([[0.1, 0.0, -0.1], [0.2, 0.1, 0.0]])
+    seen = {}
+
+    def reach(balls, sweep, dt, held, substeps, cfg):
+        sweep(np.zeros((2, 3)))
+        seen["plain"] = [rally._court_frame(p, rally.players[p].frame.racket_centre, rally.players[p].frame.racket_quat)[0] for p in (0, 1)]
+        sweep(shift)
+        return shift
+
+    monkeypatch.setattr(rally_module, "reach_balls", reach)
+    rally.step()
+    for court, player in enumerate((0, 1)):
+        moved, _ = rally._court_frame(player, rally.played[player].racket_centre, rally.played[player].racket_quat)
+        assert np.allclose(moved[court], seen["plain"][player][court] + shift[court], atol=1e-4)
+        other = 1 - court
+        assert np.allclose(moved[other], seen["plain"][player][other], atol=1e-6), "the player not receiving is not moved"

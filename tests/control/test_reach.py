@@ -68,3 +68,34 @@ def test_a_shifted_racket_moves_its_head_centre_and_keeps_its_face(embedding):
     assert torch.allclose(moved.racket_centre, centre + shift, atol=1e-4)
     assert (torch.abs((moved.racket_quat * quat).sum(-1)) > 1 - 1e-5).all(), "the face keeps its orientation"
     assert torch.equal(moved.rotations[1], frame.rotations[1]), "a row with no shift is left exactly"
+
+
+def test_the_env_plays_the_reachs_shift_and_holds_it(embedding, monkeypatch):
+    """With `reach_ball` on, the environment gives the reach a sweep of its character's racket
+    moved by each shift, plays the shifted frame and holds the shift for the next frame."""
+    import dataclasses
+
+    import tennislab.control.env as env_module
+    from tennislab.control.env import TennisEnv, stage_task
+
+    task = stage_task(1, num_envs=2, launch_pool=8, stagger_episodes=False)
+    constraints = dataclasses.replace(task.character.constraints, reach_ball=True)
+    env = TennisEnv(embedding, dataclasses.replace(task, character=dataclasses.replace(task.character, constraints=constraints)))
+    env.step(torch.zeros(2, env.num_actions))
+    wanted = np.array([[0.0, 0.0, -0.1], [0.0, 0.0, 0.0]])
+    seen = {}
+
+    def reach(balls, sweep, dt, held, substeps, cfg):
+        seen["held"], seen["substeps"] = held.copy(), substeps
+        seen["plain"] = sweep(np.zeros((2, 3)))[0][substeps].copy()
+        sweep(wanted)
+        return wanted
+
+    monkeypatch.setattr(env_module, "reach_balls", reach)
+    env.step(torch.zeros(2, env.num_actions))
+    played = env.player_frame.racket_centre.double().numpy()
+    assert seen["substeps"] == env.substeps and not seen["held"].any()
+    assert np.allclose(played, seen["plain"] + wanted, atol=1e-4), "the shifted frame is played"
+    assert np.array_equal(env.ball_shift, wanted)
+    env.step(torch.zeros(2, env.num_actions))
+    assert np.array_equal(seen["held"], wanted), "the next frame starts from the shift taken"
