@@ -16,7 +16,7 @@ It also solves each contact's own face (`face.solve_turns` on the exact contact 
 environment keeps, `BallRound.contact`) and reports the turn still needed there: with the face aim
 on (`--aim-face True`), how far the racket that played was from the face the aim looks for.
 
-Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023] [--aim-face True|False]
+Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023] [--aim-face True|False] [--reach-ball True|False]
 Prints one JSON object. About two minutes on one core for 32 kinematic sessions.
 """
 
@@ -80,10 +80,11 @@ def main() -> None:
     parser.add_argument("--sessions", type=int, default=32)
     parser.add_argument("--seed", type=int, default=2023)
     parser.add_argument("--aim-face", choices=("True", "False"), default=None, help="unset: as the controller was trained")
+    parser.add_argument("--reach-ball", choices=("True", "False"), default=None, help="unset: as the controller was trained")
     args = parser.parse_args()
     torch.set_num_threads(1)
-    aim = None if args.aim_face is None else args.aim_face == "True"
-    c, env = contacts(Controller.load(args.checkpoint).with_constraints(aim), args.world, args.sessions, args.seed)
+    aim, reach = (None if flag is None else flag == "True" for flag in (args.aim_face, args.reach_ball))
+    c, env = contacts(Controller.load(args.checkpoint).with_constraints(aim, reach), args.world, args.sessions, args.seed)
     m = len(c["normal"])
     if m == 0:
         print(json.dumps({"checkpoint": str(args.checkpoint), "world": args.world, "hits": 0}))
@@ -108,7 +109,7 @@ def main() -> None:
     cos_rel = -np.einsum("ij,ij->i", normal, rel) / np.linalg.norm(rel, axis=1)
     print(json.dumps({
         "checkpoint": str(args.checkpoint), "world": args.world, "sessions": args.sessions, "seed": args.seed,
-        "aim_face": env.cfg.character.constraints.aim_face, "hits": m,
+        "aim_face": env.cfg.character.constraints.aim_face, "reach_ball": env.cfg.character.constraints.reach_ball, "hits": m,
         "head_speed_m_s": _quantiles(np.linalg.norm(c["head_vel"], axis=1)),
         "head_velocity_median_m_s": np.median(c["head_vel"], 0).round(2).tolist(),
         "face_elevation_deg": _quantiles(np.degrees(np.arcsin(np.clip(normal[:, 2], -1, 1)))),

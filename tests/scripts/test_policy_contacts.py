@@ -26,6 +26,9 @@ def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face()
     assert np.allclose(np.einsum("ij,ij->i", kept["normal"], kept["shaft"]), 0.0, atol=1e-5), "the face normal is across the shaft"
     assert (kept["ball_vel"][:, 1] < 0).all(), "the ball was coming toward the near player before its contact"
     assert np.isfinite(kept["head_vel"]).all() and (np.linalg.norm(kept["head_vel"], axis=1) < 60).all()
+    # each contact's own face solved on the environment's exact contact state, within the solve's 40 degrees
+    assert len(kept["needed_turn_deg"]) == len(kept["solved_in"]) == len(kept["normal"])
+    assert ((kept["needed_turn_deg"] >= 0) & (kept["needed_turn_deg"] <= 40.0 + 1e-6)).all()
 
 
 def test_a_rotation_keeps_lengths_and_turns_by_its_angle():
