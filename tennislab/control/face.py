@@ -166,9 +166,10 @@ PHYSICS_FACE_AIM = FaceAim(max_turn_deg=60.0, lead=3.0, passes=6)
 """The physics world's face aim (and racket reach): the simulated arm follows a moved target late,
 about a quarter of a one-step racket turn within the step (the tracker's PD joints are
 overdamped, kd / kp = 0.1 s), so its PD targets lead the move threefold (about 0.6 of the turn;
-measured on the shipped rh1, 2026-12-22), and six passes correct what is left. On rh1's 16-session
-physics sample, turning the target up to 90 degrees with no lead (session 19) gave 51-61 hits and
-3-5 in; this aim 56 and 10, and 111 and 18 on 32 more sessions (README)."""
+measured on the shipped rh1, 2026-12-22), and six passes correct what is left. On rh1's 720 physics
+protocol balls this aim hits 172 and lands 21 in, against 166 and 16 turning the target up to 90
+degrees with no lead (session 19): within chance. With the racket reach the lead is worth more: 108
+hits of 240 with it, 80 with session 19's no-lead aim (README)."""
 
 
 def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
