@@ -190,8 +190,9 @@ class TennisEnv:
         self.target_topspin = np.ones(n, bool)
         self.prev_racket = torch.zeros(n, 3)
         self.face_turn = np.zeros((n, 3))
-        self.ball_shift = np.zeros((n, 3))
         """the face aim's racket turn on the last frame (`face.aim_faces`)"""
+        self.ball_shift = np.zeros((n, 3))
+        """the racket reach's head shift on the last frame (`reach.reach_balls`)"""
         self.sim_seconds = 0.0
         self._recording: Optional[dict] = None
         self._reset(np.ones(n, bool))

@@ -105,8 +105,8 @@ class SimulatedBody:
     def trial_rackets(self, target: CharacterFrame, mask: np.ndarray, lead: Lead | None = None) -> tuple[torch.Tensor, torch.Tensor]:
         """Racket head centres (N, 3) and orientations (N, 4) after one control step toward
         `target` (with `lead`, as `step` takes it), with nothing changed: the physics world's look
-        ahead for the face aim. Only the bodies of `mask` are tried; the others, and any body the
-        trial loses, keep their racket."""
+        ahead for the racket reach and the face aim. Only the bodies of `mask` are tried; the
+        others, and any body the trial loses, keep their racket."""
         centre, quat = self.frame.racket_centre.clone(), self.frame.racket_quat.clone()
         worlds = np.flatnonzero(mask)
         if not len(worlds):
@@ -125,7 +125,7 @@ class SimulatedBody:
     def step(self, target: CharacterFrame, lead: Lead | None = None) -> CharacterFrame:
         """One control step of physics toward `target`; the simulated frame (its phase is the
         target's). `lead`: the PD targets move `lead.gain` times the target's change from
-        `lead.plain` (the face aim's turn, given for this step alone)."""
+        `lead.plain` (the aims' move of the racket, given for this step alone)."""
         self.tracker.act(self.sim.get_state(), target.root_pos.double(), target.rotations.double(), self.ctrl,
                          None if lead is None else (lead.plain.rotations, lead.gain))
         unreadable = ~np.isfinite(self.ctrl).all(1)
