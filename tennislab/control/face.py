@@ -15,7 +15,11 @@ flight forecast (`balls.forecast_returns`) the tennis environment scores returns
 
 `aim_faces` uses the same solve at play time (`ConstraintConfig.aim_face`): before a frame is
 played it probes the contacts the racket would have in this frame or the next, and turns the
-racket toward the solved face a frame ahead, so that the turn is whole at the contact.
+racket toward the solved face a frame ahead, so that the turn is whole at the contact. The solve
+holds the contact fixed, which a turn made within the frame does not (the contact point and the
+head's velocity there move with it): at the shipped rh1's kinematic contacts the solved face was
+still a median 10 to 14 degrees away after the passes (sessions 21 and 23), so a compass search on the probe
+itself follows them (`FaceAim.search_deg`, session 23).
 """
 
 from __future__ import annotations
@@ -156,6 +160,11 @@ class FaceAim:
     """a turn going back ends when it is smaller than this"""
     frames: int = 2
     """frames looked over for a contact: this one and, extrapolated, the ones after it"""
+    search_deg: tuple[float, ...] = (16.0, 8.0, 4.0, 2.0)
+    """after the passes, a compass search of the face on the probe itself: each step tilts the
+    face at the contact by this many degrees each way about its two axes and keeps what the probe
+    scores better (the solve holds the contact fixed, but a turn made within the frame moves the
+    contact and the head's velocity there too; empty: no search)"""
     lead: float = 1.0
     """physics world: the simulated arm's PD targets move this many times the turned target's
     change (`physics.Lead`), so that the turn reaches the simulated racket within the frame"""
@@ -214,7 +223,8 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
     target (`solve_turns` at that contact): set a frame ahead, the turn is whole at the contact.
     The contact is looked for with the last frame's turn `held` (N, 3) kept on incoming balls'
     rackets, and a new turn is kept only where the racket still meets the ball and the return is
-    estimated better than with that; with no contact ahead the turn goes back by `release`.
+    estimated better than with that; with no contact ahead the turn goes back by `release`. The
+    passes end in a compass search of the face on the probe (`FaceAim.search_deg`).
     Returns the turns taken (N, 3), the last `sweep` call having applied them."""
     released = held * cfg.release
     released[np.linalg.norm(released, axis=1) < math.radians(cfg.min_turn_deg)] = 0.0
@@ -260,9 +270,40 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
         rows = np.concatenate([better, worse[gain[worse] >= 0.25]])
         if not len(rows):
             break
+    applied = _compass_search(balls, sweep, dt, turn, score, when, applied, cfg)
     if not np.array_equal(applied, turn):
         sweep(turn)
     return turn
+
+
+_TILTS = np.array([[1.0, 0.0, 0.0], [-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 0.0]])
+"""the compass directions of `FaceAim.search_deg`: turns about the head's shaft and cross axes,
+which tilt the face normal (its own axis, z, would only spin the face)"""
+
+
+def _compass_search(balls: BallRound, sweep: HeadSweep, dt: float, turn: np.ndarray, score: np.ndarray, when: np.ndarray,
+                    applied: np.ndarray, cfg: FaceAim) -> np.ndarray:
+    """`aim_faces`'s search after its passes: updates `turn` (and `score`, `when`) in place where
+    a tilt of the face scores better on the probe; returns the turns the last sweep applied."""
+    rows = np.flatnonzero(np.isfinite(score))
+    if not len(rows) or not cfg.search_deg:
+        return applied
+    limit = math.radians(cfg.max_turn_deg)
+    for step_deg in cfg.search_deg:
+        in_frame = when[rows] * cfg.frames
+        share = np.where(in_frame < 1.0, np.maximum(in_frame, cfg.min_fraction), 1.0)
+        for tilt in _TILTS:
+            trial = turn.copy()
+            trial[rows] += tilt * (math.radians(step_deg) / share)[:, None]
+            trial *= np.minimum(1.0, limit / np.maximum(np.linalg.norm(trial, axis=1), 1e-12))[:, None]
+            applied = trial
+            hits, tried, tried_when = balls.probe(*sweep(trial), dt)
+            ok = rows[hits[rows]]
+            scored = _shot_score(balls, ok, tried)
+            better = ok[scored < score[ok]]
+            score[better] = scored[scored < score[ok]]
+            turn[better], when[better] = trial[better], tried_when[better]
+    return applied
 
 
 def _end_quats(quats: np.ndarray, when: np.ndarray, substeps: int, frames: int) -> np.ndarray:

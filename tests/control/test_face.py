@@ -145,3 +145,31 @@ def test_the_sweep_ahead_extrapolates_steady_motion_over_any_number_of_frames():
         assert abs(float((quats[f * SUBSTEPS] * wxyz(step ** f * start)).sum())) > 1 - 1e-9
     two = sweep_ahead(c0, wxyz(start), c0 + v, wxyz(step * start), SUBSTEPS)
     assert np.allclose(two[0], centres[: 2 * SUBSTEPS + 1]) and np.allclose(two[1], quats[: 2 * SUBSTEPS + 1])
+
+
+def test_the_compass_search_alone_improves_the_return_on_the_probe_and_applies_what_it_keeps():
+    """With no solve passes, the search tilts the face on the probe itself: the returns it keeps
+    land in and nearer their targets than the face as it was, each within the turn limit, and the
+    last sweep applied them; with no search steps the racket keeps the turn it had."""
+    import dataclasses
+
+    balls, (c0, q, c1), target = _swing(20.0)
+    applied = []
+
+    def sweep(turn):
+        applied.append(turn.copy())
+        return sweep_ahead(c0, q, c1, _turned(q, turn), SUBSTEPS)
+
+    def landing(turn):
+        contact = balls.probe(*sweep(turn), DT)[1]
+        shot = return_shot(contact, contact["normal"], np.ones(3, int), HEAD, balls.estimate_flight)
+        return shot.lands_in, np.linalg.norm(shot.bounce_xy - target, axis=1)
+
+    lands_before, miss_before = landing(np.zeros((3, 3)))
+    assert not lands_before.any()
+    searched = aim_faces(balls, sweep, DT, np.zeros((3, 3)), FaceAim(passes=0))
+    assert np.array_equal(applied[-1], searched) and searched.any(axis=1).all()
+    assert (np.degrees(np.linalg.norm(searched, axis=1)) <= FaceAim().max_turn_deg + 1e-6).all()
+    lands_after, miss_after = landing(searched)
+    assert lands_after.all() and (miss_after < miss_before).all()
+    assert not aim_faces(balls, sweep, DT, np.zeros((3, 3)), FaceAim(passes=0, search_deg=())).any()
