@@ -246,11 +246,9 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
         # frame gets only the share of the change the head has made by then.
         at_end = {**{k: v[rows] for k, v in contact.items()}, "head_quat": end_quat[rows]}
         solved = solve_turns(at_end, balls.shots["target"][rows], -balls.side[rows], balls.head, balls.estimate_flight, cfg.solve)
-        in_frame = when[rows] * frames
-        share = np.where(in_frame < 1.0, np.maximum(in_frame, cfg.min_fraction), 1.0)
         trial = turn.copy()
-        trial[rows] += solved.turn * (gain[rows] / share)[:, None]
-        trial *= np.minimum(1.0, limit / np.maximum(np.linalg.norm(trial, axis=1), 1e-12))[:, None]
+        trial[rows] += solved.turn * (gain[rows] / _contact_share(when[rows], cfg))[:, None]
+        trial = _within(trial, limit)
         centres, quats = sweep(trial)
         applied = trial
         hits, tried, tried_when = balls.probe(centres, quats, dt)
@@ -290,20 +288,32 @@ def _compass_search(balls: BallRound, sweep: HeadSweep, dt: float, turn: np.ndar
         return applied
     limit = math.radians(cfg.max_turn_deg)
     for step_deg in cfg.search_deg:
-        in_frame = when[rows] * cfg.frames
-        share = np.where(in_frame < 1.0, np.maximum(in_frame, cfg.min_fraction), 1.0)
+        step = math.radians(step_deg) / _contact_share(when[rows], cfg)
         for tilt in _TILTS:
             trial = turn.copy()
-            trial[rows] += tilt * (math.radians(step_deg) / share)[:, None]
-            trial *= np.minimum(1.0, limit / np.maximum(np.linalg.norm(trial, axis=1), 1e-12))[:, None]
-            applied = trial
+            trial[rows] += tilt * step[:, None]
+            applied = trial = _within(trial, limit)
             hits, tried, tried_when = balls.probe(*sweep(trial), dt)
             ok = rows[hits[rows]]
             scored = _shot_score(balls, ok, tried)
-            better = ok[scored < score[ok]]
-            score[better] = scored[scored < score[ok]]
+            improved = scored < score[ok]
+            better = ok[improved]
+            score[better] = scored[improved]
             turn[better], when[better] = trial[better], tried_when[better]
     return applied
+
+
+def _contact_share(when: np.ndarray, cfg: FaceAim) -> np.ndarray:
+    """The share of a turn set at this frame's end that contacts at `when` (fractions of the
+    swept frames) get: a contact in this frame only the part the head has turned by then (at
+    least `min_fraction`), one in a frame after it all."""
+    in_frame = when * cfg.frames
+    return np.where(in_frame < 1.0, np.maximum(in_frame, cfg.min_fraction), 1.0)
+
+
+def _within(turn: np.ndarray, limit: float) -> np.ndarray:
+    """Turns (N, 3) scaled down to at most `limit` radians."""
+    return turn * np.minimum(1.0, limit / np.maximum(np.linalg.norm(turn, axis=1), 1e-12))[:, None]
 
 
 def _end_quats(quats: np.ndarray, when: np.ndarray, substeps: int, frames: int) -> np.ndarray:

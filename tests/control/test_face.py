@@ -151,8 +151,6 @@ def test_the_compass_search_alone_improves_the_return_on_the_probe_and_applies_w
     """With no solve passes, the search tilts the face on the probe itself: the returns it keeps
     land in and nearer their targets than the face as it was, each within the turn limit, and the
     last sweep applied them; with no search steps the racket keeps the turn it had."""
-    import dataclasses
-
     balls, (c0, q, c1), target = _swing(20.0)
     applied = []
 
