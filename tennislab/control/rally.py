@@ -30,7 +30,7 @@ from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
 from tennislab.kinematics.rotations import quat_multiply
 from tennislab.physics.forecast import RollingForecast
-from tennislab.physics.launcher import sample_launches
+from tennislab.physics.launcher import LAUNCHERS, sample_launches
 from tennislab.sim.world import ball_flight
 
 HALF_TURN = np.array([-1.0, -1.0, 1.0])
@@ -113,7 +113,8 @@ class Rally:
         task = near.task
         self.stride, self.frames = task.forecast_stride, task.forecast_frames
         self.forecast = RollingForecast(dataclasses.replace(self.flight, substep_hz=120.0), r, frames=(self.frames - 1) * self.stride + 1, rate_hz=self.fps)
-        self.feed = sample_launches(r * cfg.points, self.rng, dataclasses.replace(task.launch, physics_dt=1.0 / cfg.physics_hz, toward=-1), self.flight)
+        self.feed = sample_launches(r * cfg.points, self.rng, dataclasses.replace(LAUNCHERS["paper"], physics_dt=1.0 / cfg.physics_hz, toward=-1),
+                                  self.flight)
         self.point = np.full(r, -1)
         """the point each court is playing (-1: before the first feed)"""
         self.receiver = np.zeros(r, int)

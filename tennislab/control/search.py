@@ -55,7 +55,7 @@ from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
 from tennislab.io import write_json
-from tennislab.physics.launcher import Launch
+from tennislab.physics.launcher import LAUNCHERS, Launch
 from tennislab.physics.racket import RacketHead
 from tennislab.physics.world import BallFlight
 from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, read_checkpoint, widen_actions
@@ -101,6 +101,13 @@ class RefineArgs:
     aim_face: Optional[bool] = None
     """play (and ship) the policy with the face aim on or off (`tennislab.control.face.aim_faces`:
     the racket turned at contact toward the return's target); unset, as it was trained"""
+    reach_ball: Optional[bool] = None
+    """play (and ship) the policy with the racket reach on or off (`tennislab.control.reach.reach_balls`:
+    the head moved onto a ball it would just miss); unset, as it was trained"""
+    launcher: Literal["paper", "rally"] = "paper"
+    """the balls the policy plays and is searched on (`physics.launcher.LAUNCHERS`): the paper's,
+    or rally-like ones (slower, half of them backspin, some short) for a player that is to return
+    the returns of rallies; the shipped policy's task carries it, its evaluation is the paper's"""
     score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
     labels: Literal["gradient", "best", "face"] = "gradient"
@@ -391,7 +398,8 @@ def run(args: RefineArgs) -> dict:
         require_tracker(args.tracker)
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
-    controller = Controller.load(args.policy).with_constraints(args.aim_face)
+    controller = Controller.load(args.policy).with_constraints(args.aim_face, args.reach_ball)
+    controller = dataclasses.replace(controller, task=dataclasses.replace(controller.task, launch=LAUNCHERS[args.launcher]))
     embedding = controller.embedding
     state = read_checkpoint(args.policy)
     if args.labels == "face" and not (args.racket_turn or controller.task.character.racket_turn):
@@ -421,7 +429,7 @@ def run(args: RefineArgs) -> dict:
     for r in range(1, args.rounds + 1):
         t0 = time.perf_counter()
         task = protocol_task(controller, args.sessions, args.session_balls, seed=100_000 * (args.seed + 1) + 1000 * r,
-                             world=args.world, tracker=args.tracker)
+                             world=args.world, tracker=args.tracker, launch=controller.task.launch)
         launches, own_hit_rate = own_launches(actor, embedding, task, args.progress_bar)
         if not len(launches):
             raise UserError(f"no ball was launched in {args.sessions} sessions of {args.session_balls} balls")

@@ -27,6 +27,7 @@ from tennislab.errors import UserError
 from tennislab.eval.record import SHOT_COLUMNS, MatchRecord, ShotTable
 from tennislab.io import write_json, write_npz
 from tennislab.motion.dataset import check_dataset_output, write_dataset
+from tennislab.physics.launcher import LAUNCHERS, LaunchConfig
 
 
 @dataclasses.dataclass
@@ -61,6 +62,9 @@ class EvalArgs:
     reach_ball: Optional[bool] = None
     """move the racket head onto a ball it would just miss (beyond the paper:
     `tennislab.control.reach.reach_balls`); unset, as the controller was trained"""
+    launcher: Literal["paper", "rally"] = "paper"
+    """paper: the protocol's balls; rally: the rally-like ones of `physics.launcher.RALLY_LAUNCH`
+    (slower, half of them backspin, some short: what a rally hands a player)"""
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -80,11 +84,12 @@ def session_frames(controller: Controller, balls: int) -> int:
 
 
 def protocol_task(controller: Controller, num_envs: int, balls: int, seed: int, world: str = "kinematic",
-                  tracker: Path = Path("models/imitation/policy.pt")):
-    """The training task turned into evaluation sessions: stage 3 targets, 15 balls, the player in a
-    ready pose where it stood in the MVAE's data (behind the centre of the baseline), no serves."""
+                  tracker: Path = Path("models/imitation/policy.pt"), launch: LaunchConfig = LAUNCHERS["paper"]):
+    """The training task turned into evaluation sessions: stage 3 targets, 15 balls from `launch`
+    (the paper's launcher, whatever the controller was trained on), the player in a ready pose
+    where it stood in the MVAE's data (behind the centre of the baseline), no serves."""
     return dataclasses.replace(
-        controller.task, stage=3, num_envs=num_envs, max_balls=balls, episode_frames=session_frames(controller, balls),
+        controller.task, stage=3, num_envs=num_envs, max_balls=balls, episode_frames=session_frames(controller, balls), launch=launch,
         start_x=(0.0, 0.0), start_y=(0.0, 0.0), stagger_episodes=False, terminate_on_fall=False, seed=seed,
         world=world, tracker=str(tracker), serve_fraction=0.0,
     )
@@ -92,14 +97,15 @@ def protocol_task(controller: Controller, num_envs: int, balls: int, seed: int, 
 
 def run_sessions(controller: Controller, sessions: int, balls: int = 15, batch: int = 256, seed: int = 2023,
                  keep: int = 1, progress: bool = True, world: str = "kinematic",
-                 tracker: Path = Path("models/imitation/policy.pt")) -> tuple[ShotTable, list[MatchRecord]]:
-    """Play `sessions` protocol sessions; the shot table of all and the first `keep` as records."""
+                 tracker: Path = Path("models/imitation/policy.pt"), launch: LaunchConfig = LAUNCHERS["paper"]
+                 ) -> tuple[ShotTable, list[MatchRecord]]:
+    """Play `sessions` protocol sessions (balls from `launch`); the shot table of all and the first `keep` as records."""
     tables, records = [], []
     bar = tqdm(total=sessions, desc="sessions", unit="session", disable=not progress, dynamic_ncols=True)
     done = 0
     while done < sessions:
         n = min(batch, sessions - done)
-        env = TennisEnv(controller.embedding, protocol_task(controller, n, balls, seed + done, world, tracker))
+        env = TennisEnv(controller.embedding, protocol_task(controller, n, balls, seed + done, world, tracker, launch))
         kept = min(keep - len(records), n)
         if kept > 0:
             env.start_recording()
@@ -138,9 +144,9 @@ def run(args: EvalArgs) -> dict:
     if args.world == "physics" and not args.tracker.is_file():
         raise UserError(f"the physics world needs a low-level policy: {args.tracker} not found")
     shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records,
-                                  world=args.world, tracker=args.tracker)
+                                  world=args.world, tracker=args.tracker, launch=LAUNCHERS[args.launcher])
     metrics = {
-        "checkpoint": str(args.checkpoint), "style": controller.style, "world": args.world,
+        "checkpoint": str(args.checkpoint), "style": controller.style, "world": args.world, "launcher": args.launcher,
         "aim_face": controller.task.character.constraints.aim_face,
         "reach_ball": controller.task.character.constraints.reach_ball,
         "sessions": summarize_sessions(shots),

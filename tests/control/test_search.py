@@ -12,6 +12,7 @@ from tennislab.control.search import (Branches, RefineArgs, centred_ranks, face_
                                       run, select, with_anchor)
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
+from tennislab.physics.launcher import LAUNCHERS
 from tennislab.rl.vecenv import policy_observation
 
 
@@ -225,3 +226,14 @@ def test_face_labels_turn_the_racket_only_around_contacts_whose_solve_lands_in()
     assert mask[1].tolist() == [True] * 8 + [False] * 2, "a solved play up to its contact and the tail"
     assert mask[0].tolist() == [True] * 8 + [False] * 2 and mask[2].tolist() == [True] * 6 + [False] * 4, "branch 0 of each group"
     assert not mask[3].any()
+
+
+def test_refine_on_rally_balls_ships_them_with_the_aims_and_the_protocol_stays_the_papers(tiny_checkpoint, tmp_path):
+    args = RefineArgs(policy=tiny_checkpoint, out=tmp_path / "rally", world="kinematic", rounds=1, sessions=2, session_balls=2, groups=3,
+                      branches=2, epochs=1, progress_bar=False, launcher="rally", aim_face=True, reach_ball=True)
+    assert run(args)["rounds"][0]["launches"] == 4
+    refined = Controller.load(args.out / "latest.pt")
+    assert refined.task.launch == LAUNCHERS["rally"] and Controller.load(tiny_checkpoint).task.launch == LAUNCHERS["paper"]
+    assert refined.task.character.constraints.aim_face and refined.task.character.constraints.reach_ball
+    assert protocol_task(refined, 2, 2, seed=1).launch == LAUNCHERS["paper"], "its evaluation is the paper's"
+    assert protocol_task(refined, 2, 2, seed=1, launch=LAUNCHERS["rally"]).launch == LAUNCHERS["rally"]

@@ -4,7 +4,8 @@ import numpy as np
 import pytest
 
 from tennislab.physics.forecast import forecast_shot
-from tennislab.physics.launcher import LaunchConfig, draw_candidates, sample_launches, screen
+from tennislab.court.geometry import SERVICE_LINE_Y
+from tennislab.physics.launcher import LAUNCHERS, LaunchConfig, draw_candidates, sample_launches, screen
 from tennislab.physics.world import BOUNCE, BallFlight
 
 CFG = LaunchConfig()
@@ -66,3 +67,15 @@ def test_backspin_from_this_distribution_never_rises_above_1_m():
     ok, bounce_pos, _ = screen(pos, vel, spin, BallFlight(), cfg)
     landed = (bounce_pos[:, 1] > -11.885) & (bounce_pos[:, 1] < -6.4)
     assert landed.sum() >= 3 and not ok.any()
+
+
+def test_the_rally_launcher_sends_the_slow_backspin_and_short_balls_rallies_hand_over():
+    cfg = LAUNCHERS["rally"]
+    balls = sample_launches(64, seed=3, cfg=cfg)
+    speed = np.linalg.norm(balls.vel, axis=1)
+    backspin = np.cross(balls.spin, balls.vel)[:, 2] > 0
+    assert (speed >= 15).all() and (speed <= 35).all() and (speed < 25).sum() >= 16
+    assert backspin.sum() >= 8, "rally returns come with backspin"
+    assert ((balls.bounce_pos[:, 1] >= -11.885) & (balls.bounce_pos[:, 1] <= -4.0)).all()
+    assert (balls.bounce_pos[:, 1] > -SERVICE_LINE_Y).sum() >= 4, "some land short of the service line"
+    assert LAUNCHERS["paper"] == LaunchConfig()
