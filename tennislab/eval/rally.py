@@ -56,13 +56,14 @@ class RallyArgs:
     fall_distance_m: float = 0.5
     """physics world: a simulated player farther than this (mean over joints) from its pose has
     fallen and gets up on it; the summary counts these falls"""
-    aim_face: Optional[bool] = None
+    aim_face: Optional[bool] = True
     """both players turn the racket at contact so the return goes toward its target (beyond the
-    paper: `tennislab.control.face.aim_faces`); off, the policies alone play; unset, each as its
-    controller was trained (`--aim-face` of `control refine`)"""
-    reach_ball: Optional[bool] = None
+    paper: `tennislab.control.face.aim_faces`; on by default, with the reach: without them the
+    shipped players return almost nothing into the court and no rally runs); False, the policies
+    alone play; None, each as its controller was trained (`--aim-face` of `control refine`)"""
+    reach_ball: Optional[bool] = True
     """both players move the racket head onto a ball they would just miss (beyond the paper:
-    `tennislab.control.reach.reach_balls`); unset, each as its controller was trained"""
+    `tennislab.control.reach.reach_balls`; on by default); None, each as its controller was trained"""
 
 
 def _controller(name: str) -> Controller:
