@@ -5,6 +5,7 @@ backspin, aimed at a point between the service line and the baseline on the play
 Every candidate is flown with the simulation's own BallFlight, and kept only if it clears the
 net, bounces inside that region and rises above 1 m after the bounce (vectorised rejection
 sampling, in rounds until enough are kept). Seeded: the same seed gives the same balls.
+`RALLY_LAUNCH` widens the distribution to the balls rallies hand over (beyond the paper).
 """
 
 from __future__ import annotations
