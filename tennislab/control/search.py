@@ -104,10 +104,11 @@ class RefineArgs:
     reach_ball: Optional[bool] = None
     """play (and ship) the policy with the racket reach on or off (`tennislab.control.reach.reach_balls`:
     the head moved onto a ball it would just miss); unset, as it was trained"""
-    launcher: Literal["paper", "rally"] = "paper"
+    launcher: Optional[Literal["paper", "rally"]] = None
     """the balls the policy plays and is searched on (`physics.launcher.LAUNCHERS`): the paper's,
     or rally-like ones (slower, half of them backspin, some short) for a player that is to return
-    the returns of rallies; the shipped policy's task carries it, its evaluation is the paper's"""
+    the returns of rallies; unset, those it was trained on. The refined policy's task carries
+    them; its evaluation (`eval`) is still the paper's"""
     score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
     labels: Literal["gradient", "best", "face"] = "gradient"
@@ -399,7 +400,8 @@ def run(args: RefineArgs) -> dict:
     began = time.perf_counter()
     torch.set_num_threads(args.torch_threads)
     controller = Controller.load(args.policy).with_constraints(args.aim_face, args.reach_ball)
-    controller = dataclasses.replace(controller, task=dataclasses.replace(controller.task, launch=LAUNCHERS[args.launcher]))
+    if args.launcher is not None:
+        controller = dataclasses.replace(controller, task=dataclasses.replace(controller.task, launch=LAUNCHERS[args.launcher]))
     embedding = controller.embedding
     state = read_checkpoint(args.policy)
     if args.labels == "face" and not (args.racket_turn or controller.task.character.racket_turn):

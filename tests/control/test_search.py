@@ -237,3 +237,6 @@ def test_refine_on_rally_balls_ships_them_with_the_aims_and_the_protocol_stays_t
     assert refined.task.character.constraints.aim_face and refined.task.character.constraints.reach_ball
     assert protocol_task(refined, 2, 2, seed=1).launch == LAUNCHERS["paper"], "its evaluation is the paper's"
     assert protocol_task(refined, 2, 2, seed=1, launch=LAUNCHERS["rally"]).launch == LAUNCHERS["rally"]
+    again = dataclasses.replace(args, policy=args.out / "latest.pt", out=tmp_path / "again", launcher=None)
+    run(again)
+    assert Controller.load(again.out / "latest.pt").task.launch == LAUNCHERS["rally"], "unset: the balls it was trained on"
