@@ -55,7 +55,7 @@ from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
 from tennislab.io import write_json
-from tennislab.physics.launcher import LAUNCHERS, Launch
+from tennislab.physics.launcher import LAUNCHERS, Launch, LauncherName
 from tennislab.physics.racket import RacketHead
 from tennislab.physics.world import BallFlight
 from tennislab.rl.ppo import LATEST, PPOConfig, Trainer, read_checkpoint, widen_actions
@@ -104,7 +104,7 @@ class RefineArgs:
     reach_ball: Optional[bool] = None
     """play (and ship) the policy with the racket reach on or off (`tennislab.control.reach.reach_balls`:
     the head moved onto a ball it would just miss); unset, as it was trained"""
-    launcher: Optional[Literal["paper", "rally"]] = None
+    launcher: Optional[LauncherName] = None
     """the balls the policy plays and is searched on (`physics.launcher.LAUNCHERS`): the paper's,
     or rally-like ones (slower, half of them backspin, some short) for a player that is to return
     the returns of rallies; unset, those it was trained on. The refined policy's task carries

@@ -27,7 +27,7 @@ from tennislab.errors import UserError
 from tennislab.eval.record import SHOT_COLUMNS, MatchRecord, ShotTable
 from tennislab.io import write_json, write_npz
 from tennislab.motion.dataset import check_dataset_output, write_dataset
-from tennislab.physics.launcher import LAUNCHERS, LaunchConfig
+from tennislab.physics.launcher import LAUNCHERS, LauncherName, LaunchConfig
 
 
 @dataclasses.dataclass
@@ -62,7 +62,7 @@ class EvalArgs:
     reach_ball: Optional[bool] = None
     """move the racket head onto a ball it would just miss (beyond the paper:
     `tennislab.control.reach.reach_balls`); unset, as the controller was trained"""
-    launcher: Literal["paper", "rally"] = "paper"
+    launcher: LauncherName = "paper"
     """paper: the protocol's balls; rally: the rally-like ones of `physics.launcher.RALLY_LAUNCH`
     (slower, half of them backspin, some short: what a rally hands a player)"""
     torch_threads: int = 1

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from typing import Literal
 
 import numpy as np
 
@@ -52,7 +53,6 @@ class LaunchConfig:
     max_rounds: int = 50
 
 
-
 RALLY_LAUNCH = LaunchConfig(speed=(15.0, 35.0), spin_rps=(0.0, 60.0), topspin_fraction=0.5, bounce_y=(-BASELINE_Y, -4.0), min_rise_m=0.8)
 """The launcher widened to the balls rallies hand over (beyond the paper): the shipped
 controllers' returns in `tennislab rally` (with both aims) came at 17-18 m/s median, nearly all
@@ -60,9 +60,12 @@ with 20-60 rev/s of backspin, and bounced from near the net to the baseline, whe
 launcher sends 25-35 m/s topspin balls deep; rh1, which hits 0.84 of the paper's launches, hit
 20 of 60 launches at 15-22 m/s with backspin (session 24)."""
 
-LAUNCHERS = {"paper": LaunchConfig(), "rally": RALLY_LAUNCH}
-"""the launchers a run can name (`--launcher`): the paper's (the evaluation protocol's) and the
-rally-like one"""
+LauncherName = Literal["paper", "rally"]
+LAUNCHERS: dict[str, LaunchConfig] = {"paper": LaunchConfig(), "rally": RALLY_LAUNCH}
+"""the launchers a run can name (`--launcher`, a `LauncherName`): the paper's (the evaluation
+protocol's) and the rally-like one"""
+
+
 @dataclasses.dataclass
 class Launch:
     """N accepted balls: launch state, where they bounce, and the wait before each launch."""

@@ -3,8 +3,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tennislab.physics.forecast import forecast_shot
 from tennislab.court.geometry import SERVICE_LINE_Y
+from tennislab.physics.forecast import forecast_shot
 from tennislab.physics.launcher import LAUNCHERS, LaunchConfig, draw_candidates, sample_launches, screen
 from tennislab.physics.world import BOUNCE, BallFlight
 
