@@ -9,7 +9,12 @@ sweeps between the two frames' poses as in the tennis environment (physics.racke
 the racket's effective head mass); the return is flown to its first bounce. Also reports the head
 speed, the angle between its path and the face normal, and how far the face turns per frame.
 
-Usage: .venv/bin/python scripts/swing_returns.py [--style rh1] [--minutes 4] [--seed 0] [--swings keyed|aimed]
+`--dataset DIR` measures a motion dataset's own contacts instead, e.g. the library corrected by
+the low-level tracker (`tennislab imitate correct`), whose swing lags the reference's where it is
+fastest. `by_frame_offset` meets the same balls on the step that ends `offset` frames after each
+labelled contact: whether another frame of the swing would have sent them in.
+
+Usage: .venv/bin/python scripts/swing_returns.py [--style rh1] [--minutes 4] [--seed 0] [--swings keyed|aimed] [--dataset DIR] [--offsets -2 -1 0 1 2 3 4]
 Prints one JSON object. About half a minute on one core.
 """
 
@@ -24,6 +29,7 @@ import torch
 from tennislab.control.env import launch_tracks
 from tennislab.humanoid.racket import RacketConfig
 from tennislab.kinematics.rotations import quat_apply
+from tennislab.motion.dataset import load_dataset, style_code
 from tennislab.motion.generator import generate_clips
 from tennislab.motion.generator.aim import NOMINAL_INCOMING, meet_midstep, racket_track
 from tennislab.motion.generator.library import GRIPS
@@ -58,20 +64,30 @@ def main() -> None:
     parser.add_argument("--minutes", type=float, default=4.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--swings", default="keyed", choices=("keyed", "aimed"))
+    parser.add_argument("--dataset", default=None, help="measure this motion dataset's contacts instead of generated ones")
+    parser.add_argument("--offsets", type=int, nargs="+", default=[-2, -1, 0, 1, 2, 3, 4])
     opts = parser.parse_args()
     torch.set_num_threads(1)
     params, racket = BallParams(), RacketConfig()
     flight, fps = ball_flight("hard", 120), 30.0
-    before, after, strokes = [], [], []
-    for clip in generate_clips(opts.style, opts.minutes, opts.seed, swings=opts.swings):
-        centre, quat = racket_track(clip, GRIPS[opts.style], racket)
+    offsets = np.array(sorted(set(opts.offsets) | {0}))
+    clips = (load_dataset(opts.dataset).clips() if opts.dataset else generate_clips(opts.style, opts.minutes, opts.seed, swings=opts.swings))
+    tracks, strokes, source = [], [], {"dataset": opts.dataset} if opts.dataset else {"style": opts.style, "minutes": opts.minutes,
+                                                                                          "seed": opts.seed, "swings": opts.swings}
+    for clip in clips:
+        centre, quat = racket_track(clip, GRIPS[style_code(clip.handedness, clip.backhand)], racket)
         for c in clip.contacts:
-            if c.own and c.stroke != "serve" and 2 <= c.frame < len(centre) - 1:
-                before.append((centre[c.frame - 1], quat[c.frame - 1], centre[c.frame - 2], quat[c.frame - 2]))
-                after.append((centre[c.frame], quat[c.frame], centre[c.frame + 1], quat[c.frame + 1]))
+            # Frames contact - 2 .. contact + 1 for the step and its neighbours, at every offset.
+            frames = c.frame + offsets[:, None] + np.arange(-2, 2)
+            if c.own and c.stroke != "serve" and frames.min() >= 0 and frames.max() < len(centre):
+                tracks.append((centre[frames], quat[frames]))
                 strokes.append(c.stroke)
-    c0, q0, cm, qm = (np.array(a) for a in zip(*before))
-    c1, q1, cp, qp = (np.array(a) for a in zip(*after))
+    if not tracks:
+        raise SystemExit("no groundstroke contacts to measure")
+    centres, quats = (np.array(a) for a in zip(*tracks))  # (n, offsets, 4, 3 / 4)
+    zero = int(np.flatnonzero(offsets == 0)[0])
+    cm, c0, c1, cp = (centres[:, zero, i] for i in range(4))
+    qm, q0, q1, qp = (quats[:, zero, i] for i in range(4))
     n = len(c0)
     dt = 1.0 / fps
 
@@ -82,6 +98,15 @@ def main() -> None:
     hit, shot = play(np.tile(NOMINAL_INCOMING, (n, 1)))
     launcher = launcher_velocities(n, flight, np.random.default_rng(opts.seed))
     varied_hit, varied = play(launcher)
+
+    def landed_in(k: int, vin: np.ndarray) -> np.ndarray:
+        """(n,) the balls met on the step ending `offsets[k]` frames after each contact that land in."""
+        met = meet_midstep(centres[:, k, 1], quats[:, k, 1], centres[:, k, 2], quats[:, k, 2], vin, dt, racket, params)
+        return met.hit & forecast_shot(met.pos, met.vel, met.spin, flight, target_side=1).lands_in
+
+    nominal_in = np.stack([landed_in(k, np.tile(NOMINAL_INCOMING, (n, 1))) for k in range(len(offsets))], 1)
+    launcher_in = np.stack([landed_in(k, launcher) for k in range(len(offsets))], 1)
+    step_speed = np.linalg.norm(centres[:, :, 2] - centres[:, :, 1], axis=-1) * fps
     normal = lambda q: quat_apply(torch.as_tensor(q), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(len(q), 3)).numpy()  # noqa: E731
     n0, n1 = normal(q0), normal(q1)
     path = (c1 - c0) / np.linalg.norm(c1 - c0, axis=1, keepdims=True)
@@ -91,7 +116,7 @@ def main() -> None:
     turn = lambda a, b: np.degrees(np.arccos(np.abs((a * b).sum(1)).clip(0, 1)))  # noqa: E731
     speed = np.linalg.norm(hit.vel, axis=1)
     print(json.dumps({
-        "style": opts.style, "minutes": opts.minutes, "seed": opts.seed, "swings": opts.swings, "contacts": n,
+        **source, "contacts": n,
         "strokes": {s: strokes.count(s) for s in sorted(set(strokes))},
         "incoming_m_s": NOMINAL_INCOMING.tolist(),
         "launcher_incoming_m_s": {axis: _quantiles(launcher[:, k]) for k, axis in enumerate("xyz")},
@@ -107,6 +132,10 @@ def main() -> None:
         "path_to_face_normal_deg": _quantiles(path_to_face),
         "face_turn_deg_per_frame": {"before": _quantiles(turn(normal(qm), n0)), "contact_step": _quantiles(turn(n0, n1)),
                                     "after": _quantiles(turn(n1, normal(qp)))},
+        "by_frame_offset": {int(o): {"in": float(nominal_in[:, k].mean()), "in_with_launcher_balls": float(launcher_in[:, k].mean()),
+                                     "head_speed_m_s": float(np.median(step_speed[:, k])),
+                                     "fastest_step": float((step_speed.argmax(1) == k).mean())} for k, o in enumerate(offsets)},
+        "in_at_some_offset": float(nominal_in.any(1).mean()),
     }, indent=1))
 
 
