@@ -5,7 +5,14 @@ simulated poses become the output clips (source = "corrected", same frames, cont
 camera). A fall (the early-termination test of training) is counted and the character is put back
 on the reference at that frame. The fall's frame and the stumble before it (`cut_before_fall_s`)
 are marked invalid in the output, so the corrected dataset never shows the stumble or the jump
-back as motion (the motion VAE trains on valid runs only). Per clip we record the mean
+back as motion (the motion VAE trains on valid runs only).
+
+The simulated swing lags its reference: on 30 min of rh1's aimed swings the tracked racket head
+moved down at the labelled contacts (a median -6.5 m/s, against +9.7 in the reference), so no
+face could return the launcher's typical ball in with topspin there, and the motion phase the VAE
+learns from those labels put contact at the bottom of the swing. Each own contact is moved by the
+lag that best lines the simulated head's velocity up with the reference's around it
+(`retime_contacts`). Per clip we record the mean
 per-joint position error to the reference (MPJPE) and the falls; the dataset summary adds jitter
 and foot sliding before and after correction (the paper's Table 3 shape).
 """
@@ -28,7 +35,9 @@ from tennislab.imitation.env import ImitationEnv, RewardConfig, trained_env_conf
 from tennislab.imitation.reference import ReferenceBank, build_bank
 from tennislab.io import write_json
 from tennislab.motion.clip import MotionClip
-from tennislab.motion.dataset import check_dataset_output, load_dataset, write_dataset
+from tennislab.motion.dataset import check_dataset_output, load_dataset, style_code, write_dataset
+from tennislab.motion.generator.aim import racket_track
+from tennislab.motion.generator.library import GRIPS
 from tennislab.motion.metrics import foot_sliding, jitter
 from tennislab.rl.ppo import lineage_samples, load_actor
 from tennislab.rl.vecenv import policy_observation
@@ -54,6 +63,11 @@ class CorrectArgs:
     cut_before_fall_s: float = 0.5
     """this much motion before each fall, and the fall's frame, is marked invalid"""
     torch_threads: int = 1
+    retime: bool = True
+    """move each own contact by the simulated swing's lag behind the reference (`retime_contacts`);
+    off: the reference's frames"""
+    max_lag_frames: int = 4
+    """the largest lag considered"""
 
 
 @dataclasses.dataclass
@@ -122,6 +136,41 @@ def _corrected_clip(clip: MotionClip, index: int, bank: ReferenceBank, tracked: 
     return corrected, {"name": clip.meta.get("name"), "frames": int(valid.sum()), "mpjpe_m": mpjpe, "falls": falls}
 
 
+LAG_WINDOW = (-4, 2)
+"""steps about a contact (the step that ends on it is 0) whose head velocities are lined up"""
+
+
+def retime_contacts(reference: MotionClip, corrected: MotionClip, max_lag: int = 4) -> tuple[MotionClip, list[int]]:
+    """`corrected` with each own contact moved by the lag L (0 to max_lag frames) at which the
+    simulated racket head's velocity over the steps about it best matches the reference's
+    (least squares over LAG_WINDOW), and its position, where known, set to the midpoint of the
+    head's chord over the step that now ends on it (what `aim.with_met_contacts` means by it). A
+    contact whose window leaves the clip, or whose move would land on another contact or an
+    invalid frame, stays. Also the lags taken, one per contact moved or kept."""
+    grip = GRIPS.get(style_code(reference.handedness, reference.backhand), "eastern")
+    ref_vel = np.diff(racket_track(reference, grip)[0], axis=0)
+    centre = racket_track(corrected, grip)[0]
+    sim_vel = np.diff(centre, axis=0)
+    steps = np.arange(LAG_WINDOW[0], LAG_WINDOW[1] + 1)
+    taken = {c.frame for c in corrected.contacts}
+    contacts, lags = [], []
+    for c in corrected.contacts:
+        at = c.frame - 1 + steps  # step k runs from frame k to k + 1
+        if not c.own or at[0] < 0 or at[-1] + max_lag >= len(sim_vel):
+            contacts.append(c)
+            continue
+        error = np.array([((sim_vel[at + lag] - ref_vel[at]) ** 2).sum() for lag in range(max_lag + 1)])
+        lag = int(error.argmin())
+        frame = c.frame + lag
+        if lag and (frame in taken or not corrected.valid[c.frame:frame + 1].all()):
+            lag, frame = 0, c.frame
+        taken = (taken - {c.frame}) | {frame}
+        position = c.position if c.position is None else tuple(float(v) for v in 0.5 * (centre[frame - 1] + centre[frame]))
+        contacts.append(dataclasses.replace(c, frame=frame, position=position))
+        lags.append(lag)
+    return dataclasses.replace(corrected, contacts=contacts), lags
+
+
 def kept_runs(frames: np.ndarray, kept: np.ndarray) -> list[np.ndarray]:
     """The runs of consecutive kept frames of one segment's array (first axis: frames)."""
     edges = np.flatnonzero(np.diff(np.r_[0, kept.astype(np.int8), 0]))
@@ -144,6 +193,8 @@ def _quality(positions: list[np.ndarray], fps: float, shape: BodyShape) -> dict[
 def run(args: CorrectArgs) -> dict:
     if args.num_envs < 1:
         raise UserError("num_envs must be at least 1")
+    if args.max_lag_frames < 0:
+        raise UserError(f"--max-lag-frames must be zero or more, got {args.max_lag_frames}")
     if args.cut_before_fall_s < 0:
         raise UserError(f"--cut-before-fall-s must be zero or more, got {args.cut_before_fall_s}")
     torch.set_num_threads(args.torch_threads)
@@ -174,6 +225,11 @@ def run(args: CorrectArgs) -> dict:
     finally:
         env.close()
     results = [_corrected_clip(clip, i, bank, tracked, args.policy) for i, clip in enumerate(clips)]
+    lags: list[int] = []
+    if args.retime:
+        retimed = [retime_contacts(reference, corrected, args.max_lag_frames) for reference, (corrected, _) in zip(clips, results)]
+        results = [(clip, row) for (clip, _), (_, row) in zip(retimed, results)]
+        lags = [lag for _, clip_lags in retimed for lag in clip_lags]
     write_dataset(args.out, (clip for clip, _ in results), info={"corrected_from": str(args.dataset), "policy": str(args.policy)})
     per_clip = [row for _, row in results]
     spans = [slice(int(s), int(s) + int(n)) for s, n in zip(bank.start, bank.length)]
@@ -194,6 +250,8 @@ def run(args: CorrectArgs) -> dict:
         "falls_per_minute": float(tracked.falls.sum() / (len(tracked_frames) / bank.fps / 60.0)),
         "kept_fraction": float(np.concatenate([tracked.kept[sl] for sl in spans]).mean()),
         "cut_before_fall_s": args.cut_before_fall_s,
+        "retimed_contacts": ({"contacts": len(lags), "lag_frames": {str(k): lags.count(k) for k in sorted(set(lags))}}
+                             if args.retime else None),
         "before": _quality(before, bank.fps, trained_shape),
         "after": _quality(after, bank.fps, trained_shape),
         "per_clip": per_clip,
