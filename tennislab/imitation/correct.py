@@ -8,7 +8,7 @@ are marked invalid in the output, so the corrected dataset never shows the stumb
 back as motion (the motion VAE trains on valid runs only).
 
 The simulated swing lags its reference: on 30 min of rh1's aimed swings the tracked racket head
-moved down at the labelled contacts (a median -6.5 m/s, against +9.7 in the reference), so no
+moved down at the labelled contacts (a median -6.5 m/s, against +9.6 in the reference), so no
 face could return the launcher's typical ball in with topspin there, and the motion phase the VAE
 learns from those labels put contact at the bottom of the swing. Each own contact is moved by the
 lag that best lines the simulated head's velocity up with the reference's around it
