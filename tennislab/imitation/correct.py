@@ -10,9 +10,11 @@ back as motion (the motion VAE trains on valid runs only).
 The simulated swing lags its reference: on 30 min of rh1's aimed swings the tracked racket head
 moved down at the labelled contacts (a median -6.5 m/s, against +9.6 in the reference), so no
 face could return the launcher's typical ball in with topspin there, and the motion phase the VAE
-learns from those labels put contact at the bottom of the swing. Each own contact is moved by the
-lag that best lines the simulated head's velocity up with the reference's around it
-(`retime_contacts`). Per clip we record the mean
+learns from those labels put contact at the bottom of the swing. With `retime`, each own contact
+is moved by the lag that best lines the simulated head's velocity up with the reference's around
+it (`retime_contacts`). Off by default: a controller pretrained on retimed labels returned three
+times as many balls with topspin but landed a third fewer in (480 protocol balls, README). Per
+clip we record the mean
 per-joint position error to the reference (MPJPE) and the falls; the dataset summary adds jitter
 and foot sliding before and after correction (the paper's Table 3 shape).
 """
@@ -63,7 +65,7 @@ class CorrectArgs:
     cut_before_fall_s: float = 0.5
     """this much motion before each fall, and the fall's frame, is marked invalid"""
     torch_threads: int = 1
-    retime: bool = True
+    retime: bool = False
     """move each own contact by the simulated swing's lag behind the reference (`retime_contacts`);
     off: the reference's frames"""
     max_lag_frames: int = 4
