@@ -91,21 +91,17 @@ def main() -> None:
     n = len(c0)
     dt = 1.0 / fps
 
-    def play(vin: np.ndarray):
-        hit = meet_midstep(c0, q0, c1, q1, vin, dt, racket, params)
+    def play(k: int, vin: np.ndarray):
+        """The balls `vin` (n, 3) met on the step ending `offsets[k]` frames after each contact, and their returns."""
+        hit = meet_midstep(centres[:, k, 1], quats[:, k, 1], centres[:, k, 2], quats[:, k, 2], vin, dt, racket, params)
         return hit, forecast_shot(hit.pos, hit.vel, hit.spin, flight, target_side=1)
 
-    hit, shot = play(np.tile(NOMINAL_INCOMING, (n, 1)))
     launcher = launcher_velocities(n, flight, np.random.default_rng(opts.seed))
-    varied_hit, varied = play(launcher)
-
-    def landed_in(k: int, vin: np.ndarray) -> np.ndarray:
-        """(n,) the balls met on the step ending `offsets[k]` frames after each contact that land in."""
-        met = meet_midstep(centres[:, k, 1], quats[:, k, 1], centres[:, k, 2], quats[:, k, 2], vin, dt, racket, params)
-        return met.hit & forecast_shot(met.pos, met.vel, met.spin, flight, target_side=1).lands_in
-
-    nominal_in = np.stack([landed_in(k, np.tile(NOMINAL_INCOMING, (n, 1))) for k in range(len(offsets))], 1)
-    launcher_in = np.stack([landed_in(k, launcher) for k in range(len(offsets))], 1)
+    nominal = [play(k, np.tile(NOMINAL_INCOMING, (n, 1))) for k in range(len(offsets))]
+    varied_all = [play(k, launcher) for k in range(len(offsets))]
+    (hit, shot), (varied_hit, varied) = nominal[zero], varied_all[zero]
+    nominal_in = np.stack([h.hit & f.lands_in for h, f in nominal], 1)
+    launcher_in = np.stack([h.hit & f.lands_in for h, f in varied_all], 1)
     step_speed = np.linalg.norm(centres[:, :, 2] - centres[:, :, 1], axis=-1) * fps
     normal = lambda q: quat_apply(torch.as_tensor(q), torch.tensor([0.0, 0.0, 1.0], dtype=torch.float64).expand(len(q), 3)).numpy()  # noqa: E731
     n0, n1 = normal(q0), normal(q1)
