@@ -103,6 +103,28 @@ def summarize_sessions(shots: ShotTable) -> dict[str, Any]:
             "bounce_error_m": _number(shots["bounce_error"][bounce_in].mean()) if bounce_in.any() else None,
         },
         "strokes": {str(k): int(v) for k, v in zip(*np.unique(shots["stroke"][shots["hit"]], return_counts=True))},
+        "returns": summarize_returns(shots),
+    }
+
+
+def summarize_returns(shots: ShotTable) -> dict[str, Any]:
+    """What the hits sent back: their speed off the racket and their spin against the asked one.
+
+    Eq. 9 pays nothing for a return with the wrong spin, and a slow slice is a ball the other
+    player of a rally was never trained on, so the bounce-in rate alone hides both."""
+    hit = shots["hit"]
+    spin = shots["out_spin_rps"]
+    known = hit & np.isfinite(spin)
+    asked = known & ((spin > 0) == shots["target_topspin"])
+    in_asked = shots["bounce_in"] & asked
+    share = (lambda mask: _number(mask.sum() / known.sum())) if known.any() else (lambda mask: None)
+    return {
+        "hits": int(hit.sum()),
+        "out_speed_m_s": _quantiles(shots["out_speed"][hit]),
+        "topspin_share": share(known & (spin > 0)),
+        "asked_spin_share": share(asked),
+        "in_with_asked_spin": int(in_asked.sum()),
+        "in_with_asked_spin_rate": _number(in_asked.mean()),
     }
 
 
@@ -186,6 +208,11 @@ def _session_section(m: dict[str, Any]) -> list[str]:
     lines += ["", f"Sessions without an in-bounce (left out of the error quantiles): {m['bounce_error_m']['sessions_without_in_bounce']}."]
     if m["strokes"]:
         lines += ["", "Hits by stroke: " + ", ".join(f"{k or '?'} {v}" for k, v in m["strokes"].items()) + "."]
+    r = m["returns"]
+    if r["hits"]:
+        lines += ["", f"Returns: median {_fmt(r['out_speed_m_s']['q50'], 1)} m/s off the racket; topspin share {_fmt(r['topspin_share'])}, "
+                  f"the asked spin {_fmt(r['asked_spin_share'])}; {r['in_with_asked_spin']} in with the asked spin "
+                  f"(rate {_fmt(r['in_with_asked_spin_rate'], 3)})."]
     return lines
 
 

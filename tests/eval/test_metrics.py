@@ -59,6 +59,20 @@ def test_no_in_bounce_at_all_gives_none_not_nan():
     json.dumps(m, allow_nan=False)
 
 
+def test_returns_count_speed_and_spin_against_the_asked_one():
+    # Four hits (one with its spin unknown), one miss; two asked topspin. Spin + is topspin.
+    table = shot_table(session=np.zeros(5), hit=[True, True, True, True, False], bounce_in=[True, True, False, True, False],
+                       bounce_error=[1.0, 1.0, np.nan, 1.0, np.nan], out_speed=[20.0, 10.0, 30.0, 40.0, np.nan],
+                       out_spin_rps=[30.0, -20.0, 25.0, np.nan, np.nan], target_topspin=[True, True, False, False, True])
+    r = summarize_sessions(table)["returns"]
+    assert r["hits"] == 4 and r["out_speed_m_s"]["q50"] == pytest.approx(25.0)
+    assert r["topspin_share"] == pytest.approx(2 / 3) and r["asked_spin_share"] == pytest.approx(1 / 3)
+    assert r["in_with_asked_spin"] == 1 and r["in_with_asked_spin_rate"] == pytest.approx(0.2)  # only the first
+    no_hits = summarize_sessions(_table(_session(0, balls=3, hits=0, ins=0)))["returns"]
+    assert no_hits["hits"] == 0 and no_hits["topspin_share"] is None and no_hits["out_speed_m_s"]["q50"] is None
+    json.dumps(no_hits, allow_nan=False)
+
+
 def test_bad_tables_are_user_errors():
     with pytest.raises(UserError, match="empty"):
         summarize_sessions(shot_table(hit=np.zeros(0, bool)))
@@ -126,6 +140,7 @@ def test_report_holds_the_tables(tmp_path):
     assert "0.85/0.92/1.00" in text and "1.49/1.74/1.93" in text
     assert "| 2 | 1 |" in text  # one rally of length 2
     assert "Motion quality" in text
+    assert "Returns: median n/a m/s off the racket; topspin share n/a" in text  # 36 hits, no speed or spin known
     assert write_report(metrics["sessions"], tmp_path / "s.md").read_text().count("##") == 1
     with pytest.raises(UserError):
         write_report({}, tmp_path / "none.md")
