@@ -53,7 +53,6 @@ from tennislab.control.physics import require_tracker
 from tennislab.control.policy import Controller
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
-from tennislab.eval.protocol import protocol_task
 from tennislab.io import write_json
 from tennislab.physics.launcher import LAUNCHERS, Launch, LauncherName
 from tennislab.physics.racket import RacketHead
@@ -173,27 +172,43 @@ class Launches:
     def take(self, rows: np.ndarray) -> "Launches":
         return Launches(self.features[torch.as_tensor(rows)], self.ball.take(rows), self.target[rows], self.topspin[rows])
 
+    @staticmethod
+    def concatenate(parts: list["Launches"]) -> "Launches":
+        return Launches(torch.cat([p.features for p in parts]), Launch.concatenate([p.ball for p in parts]), np.concatenate([p.target for p in parts]),
+                        np.concatenate([p.topspin for p in parts]))
+
 
 def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
     """The policy's play of `task` (protocol sessions): the state before every launch, and its hit rate."""
     env = TennisEnv(embedding, task)
     actor.eval()
     obs = env.observe()
-    features, pool_rows, targets, topspins = [], [], [], []
+    found = []
     for _ in tqdm(range(env.max_episode_length), desc="own play", unit="frame", disable=not progress):
         before, launched = env.character.frame.features.clone(), env.balls_launched.copy()
         with torch.no_grad():
             action = actor(policy_observation(obs))
         obs, *_ = env.step(action)
-        new = np.nonzero(env.balls_launched > launched)[0]
-        features.append(before[torch.as_tensor(new)])
-        pool_rows.append(env.pick[new])
-        targets.append(env.target[new])
-        topspins.append(env.target_topspin[new])
+        found.append(new_launches(env, before, launched)[1])
     shots = env.balls.take_finished()
-    ball = env.pool.take(np.concatenate(pool_rows))
-    launches = Launches(torch.cat(features), ball, np.concatenate(targets), np.concatenate(topspins))
-    return launches, float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
+    return Launches.concatenate(found), float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
+
+
+def new_launches(env: TennisEnv, before: torch.Tensor, launched: np.ndarray) -> tuple[np.ndarray, Launches]:
+    """The environments that launched a ball in the step just taken, and those balls with the
+    character's pose features `before` it (`launched`: `env.balls_launched` before it)."""
+    new = np.nonzero(env.balls_launched > launched)[0]
+    return new, Launches(before[torch.as_tensor(new)], env.pool.take(env.pick[new]), env.target[new], env.target_topspin[new])
+
+
+def branch_noise(task: TaskConfig, latent_dim: int, latent_noise: float, correction_noise: float,
+                 turn_noise: float) -> tuple[torch.Tensor, torch.Tensor]:
+    """(A,) std of a branch's action offset for a policy of `task`, and (A,) which actions are
+    windowed (the racket turn's, where the character has one)."""
+    turns = NUM_RACKET_TURN if task.character.racket_turn else 0
+    std = torch.cat([torch.full((latent_dim,), latent_noise), torch.full((NUM_CORRECTIONS,), correction_noise),
+                     torch.full((turns,), turn_noise)])
+    return std, torch.arange(len(std)) >= latent_dim + NUM_CORRECTIONS
 
 
 @dataclasses.dataclass
@@ -230,11 +245,11 @@ class Branches:
 
 def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, launches: Launches, branches: int,
                   offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False,
-                  windowed: Optional[torch.Tensor] = None, window: tuple[int, int] = (0, 0)) -> Branches:
+                  windowed: Optional[torch.Tensor] = None, window: tuple[int, int] = (0, 0), offset_from: int = 0) -> Branches:
     """Replay each launch `branches` times from its state with action offsets (branch 0: none),
     until every ball has passed its hitting point `extra_frames` ago. An offset is held over the
-    whole approach, except on the actions `windowed` (A,) bool: those only from window[0] steps
-    before the ball's hitting point to window[1] after it."""
+    whole approach from step `offset_from` on, except on the actions `windowed` (A,) bool: those
+    only from window[0] steps before the ball's hitting point to window[1] after it."""
     g, k = len(launches), branches
     n = g * k
     schedule = BallSchedule(frame=np.column_stack([np.ones(n, int), np.full(n, NEVER)]),
@@ -261,7 +276,7 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
         with torch.no_grad():
             near = torch.as_tensor((t >= hitting_step - window[0]) & (t <= hitting_step + window[1]))
-            on = ~windowed[None] | near[:, None]
+            on = (~windowed[None] | near[:, None]) & (t >= offset_from)
             action = actor(policy_observation(obs)) + offsets * on
         on_all.append(on)
         obs_all.append(obs)
@@ -393,6 +408,8 @@ def with_anchor(kept: LabelledStates, new_rows: torch.Tensor, played: Played, ac
 
 
 def run(args: RefineArgs) -> dict:
+    from tennislab.eval.protocol import protocol_task  # here: the protocol plays through control.plan, which uses this module
+
     if (args.out / LATEST).exists():
         raise UserError(f"{args.out} already holds a checkpoint; choose a new --out")
     if args.world == "physics":
@@ -417,11 +434,7 @@ def run(args: RefineArgs) -> dict:
     trainer = Trainer(RslVecEnv(TennisEnv(embedding, net_task)), ppo, args.out, meta=meta, seed=args.seed)
     trainer.load(args.policy, weights_only=True, state=state)
     actor = trainer.alg.actor
-    latent = embedding.latent_dim
-    turns = NUM_RACKET_TURN if controller.task.character.racket_turn else 0
-    offset_std = torch.cat([torch.full((latent,), args.latent_noise), torch.full((NUM_CORRECTIONS,), args.correction_noise),
-                            torch.full((turns,), args.turn_noise)])
-    windowed = torch.arange(len(offset_std)) >= latent + NUM_CORRECTIONS
+    offset_std, windowed = branch_noise(controller.task, embedding.latent_dim, args.latent_noise, args.correction_noise, args.turn_noise)
     rng = np.random.default_rng(args.seed)
     generator = torch.Generator().manual_seed(args.seed)
     kept = LabelledStates()

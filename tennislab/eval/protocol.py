@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from tennislab.config import write_resolved_config
 from tennislab.control.env import TennisEnv
+from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner, play_planned
 from tennislab.control.policy import Controller
 from tennislab.errors import UserError
 from tennislab.eval.record import SHOT_COLUMNS, MatchRecord, ShotTable
@@ -65,6 +66,10 @@ class EvalArgs:
     launcher: LauncherName = "paper"
     """paper: the protocol's balls; rally: the rally-like ones of `physics.launcher.RALLY_LAUNCH`
     (slower, half of them backspin, some short: what a rally hands a player)"""
+    plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`): `--plan.branches K`
+    replays each ball's approach K times and plays the best; kinematic world only; off by default,
+    so the figures are the policy's own"""
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -74,6 +79,8 @@ class EvalArgs:
             if self.records < 1:
                 raise UserError("--motion-out writes the kept sessions: give --records 1 or more")
             check_dataset_output(self.motion_out)
+        if self.plan.on and self.world != "kinematic":
+            raise UserError("--plan.branches replays the kinematic world: leave out --world physics")
 
 
 def session_frames(controller: Controller, balls: int) -> int:
@@ -97,9 +104,10 @@ def protocol_task(controller: Controller, num_envs: int, balls: int, seed: int, 
 
 def run_sessions(controller: Controller, sessions: int, balls: int = 15, batch: int = 256, seed: int = 2023,
                  keep: int = 1, progress: bool = True, world: str = "kinematic",
-                 tracker: Path = Path("models/imitation/policy.pt"), launch: LaunchConfig = LAUNCHERS["paper"]
-                 ) -> tuple[ShotTable, list[MatchRecord]]:
-    """Play `sessions` protocol sessions (balls from `launch`); the shot table of all and the first `keep` as records."""
+                 tracker: Path = Path("models/imitation/policy.pt"), launch: LaunchConfig = LAUNCHERS["paper"],
+                 plan: PlanConfig = PlanConfig(), tally: PlanTally | None = None) -> tuple[ShotTable, list[MatchRecord]]:
+    """Play `sessions` protocol sessions (balls from `launch`); the shot table of all and the first
+    `keep` as records. With `plan` on, a `SwingPlanner` plays (its forecasts counted in `tally`)."""
     tables, records = [], []
     bar = tqdm(total=sessions, desc="sessions", unit="session", disable=not progress, dynamic_ncols=True)
     done = 0
@@ -109,9 +117,12 @@ def run_sessions(controller: Controller, sessions: int, balls: int = 15, batch: 
         kept = min(keep - len(records), n)
         if kept > 0:
             env.start_recording()
-        obs = env.observe()
-        for _ in range(env.max_episode_length):
-            obs, *_ = env.step(controller.act(obs))
+        if plan.on:
+            play_planned(env, SwingPlanner(controller, env.cfg, plan, tally))
+        else:
+            obs = env.observe()
+            for _ in range(env.max_episode_length):
+                obs, *_ = env.step(controller.act(obs))
         shots = env.balls.take_finished()
         shots = shots.select(shots["session"] < n)
         for i in range(max(kept, 0)):
@@ -143,13 +154,15 @@ def run(args: EvalArgs) -> dict:
     controller = Controller.load(args.checkpoint).with_constraints(args.aim_face, args.reach_ball)
     if args.world == "physics" and not args.tracker.is_file():
         raise UserError(f"the physics world needs a low-level policy: {args.tracker} not found")
+    tally = PlanTally()
     shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records,
-                                  world=args.world, tracker=args.tracker, launch=LAUNCHERS[args.launcher])
+                                  world=args.world, tracker=args.tracker, launch=LAUNCHERS[args.launcher], plan=args.plan, tally=tally)
     metrics = {
         "checkpoint": str(args.checkpoint), "style": controller.style, "world": args.world, "launcher": args.launcher,
         "aim_face": controller.task.character.constraints.aim_face,
         "reach_ball": controller.task.character.constraints.reach_ball,
         "sessions": summarize_sessions(shots),
+        **({"plan": tally.summary(args.plan)} if args.plan.on else {}),
         **({"motion": motion_quality(records)} if records else {}),
     }
     args.out.mkdir(parents=True, exist_ok=True)

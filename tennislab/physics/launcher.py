@@ -83,6 +83,12 @@ class Launch:
         return Launch(pos=self.pos[rows], vel=self.vel[rows], spin=self.spin[rows], bounce_pos=self.bounce_pos[rows],
                       bounce_time=self.bounce_time[rows], interval=self.interval[rows], acceptance=self.acceptance)
 
+    @staticmethod
+    def concatenate(parts: list["Launch"]) -> "Launch":
+        """The balls of `parts` in order (the first part's acceptance)."""
+        rows = {f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(Launch) if f.name != "acceptance"}
+        return Launch(**rows, acceptance=parts[0].acceptance)
+
 
 def _uniform(rng: np.random.Generator, bounds: Range, n: int) -> np.ndarray:
     return rng.uniform(bounds[0], bounds[1], n)

@@ -1,0 +1,122 @@
+"""Play-time swing planning: the best of K imagined replays of each incoming ball.
+
+Beyond the paper. The policy's swings are mistimed by a frame or two (README, sessions 24-25),
+and cloning cannot reproduce the precision a return needs (`control refine` finds the better
+swings but its fit loses most of them). The kinematic world is deterministic, so a player can
+instead try its swing before it plays it, in the spirit of sampling-based character control
+(SAMCON and its successors): when a ball is launched at it, the ball's approach is replayed K
+times from the state it was launched in (`search.play_branches`: branch 0 as the policy plays,
+every other with one held offset of the action mean), the replays are ranked as `control refine`
+ranks them (`Branches.score`: by default where the return goes), and the best offset is added to
+the policy's actions until that ball is met or gone.
+
+The replays start from the character's pose features and see the ball from its launch; the
+player learns of a launch only after the step that made it, so the offsets start a step into
+each replay (`offset_from=1`) as they do in play. The replay is not the play itself (the
+observation's racket velocity and the aims' search state start afresh), so a planned outcome is
+a forecast: the planner counts what it forecast beside what happened.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from tennislab.control.balls import INCOMING
+from tennislab.control.env import TaskConfig, TennisEnv
+from tennislab.control.policy import Controller
+from tennislab.control.search import Launches, ScoreKind, branch_noise, new_launches, play_branches
+from tennislab.errors import UserError
+
+
+@dataclasses.dataclass(frozen=True)
+class PlanConfig:
+    branches: int = 0
+    """imagined replays of each incoming ball (branch 0: the policy as it plays); 0 plays the policy alone"""
+    latent_noise: float = 0.5
+    """std of a replay's offset of the latent (the MVAE's prior has std 1)"""
+    correction_noise: float = 0.1
+    """std of a replay's offset of the three swing-arm corrections, in radians"""
+    turn_noise: float = 0.2
+    """std of the racket-turn offset (policies with racket-turn actions), applied near the hitting point only"""
+    score: ScoreKind = "aim"
+    """how the replays rank (`search.Branches.score`): aim by in/out, distance to the target and
+    spin; hit by eq. 9's bounce reward"""
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.branches < 0 or self.branches == 1:
+            raise UserError(f"plan branches must be 0 (off) or at least 2, got {self.branches}")
+        if min(self.latent_noise, self.correction_noise, self.turn_noise) < 0:
+            raise UserError("plan noise levels must be zero or more")
+
+    @property
+    def on(self) -> bool:
+        return self.branches > 1
+
+
+@dataclasses.dataclass
+class PlanTally:
+    """What the planner forecast for the balls it planned (to set beside what happened)."""
+
+    planned: int = 0
+    forecast_hits: int = 0
+    forecast_in: int = 0
+
+    def summary(self, cfg: PlanConfig) -> dict:
+        rate = (lambda count: count / self.planned) if self.planned else (lambda count: None)
+        return {"branches": cfg.branches, "score": cfg.score, "planned_balls": self.planned,
+                "forecast_hit_rate": rate(self.forecast_hits), "forecast_in_rate": rate(self.forecast_in)}
+
+
+TURN_WINDOW = (4, 2)
+"""frames before and after the hitting point in which a racket turn's offset applies (as `control refine`'s default)"""
+
+
+class SwingPlanner:
+    """A controller whose action mean is offset, ball by ball, by the best of its imagined replays."""
+
+    def __init__(self, controller: Controller, task: TaskConfig, cfg: PlanConfig, tally: PlanTally | None = None) -> None:
+        if task.world != "kinematic":
+            raise UserError("swing planning replays the kinematic world; play it there (no --world physics)")
+        self.controller, self.task, self.cfg = controller, task, cfg
+        self.std, self.windowed = branch_noise(controller.task, controller.embedding.latent_dim,
+                                               cfg.latent_noise, cfg.correction_noise, cfg.turn_noise)
+        self.held = torch.zeros(task.num_envs, len(self.std))
+        self.generator = torch.Generator().manual_seed(cfg.seed)
+        self.tally = PlanTally() if tally is None else tally
+
+    def act(self, obs: torch.Tensor) -> torch.Tensor:
+        return self.controller.act(obs) + self.held
+
+    def plan(self, envs: np.ndarray, launches: Launches) -> None:
+        """Choose the held offsets of `envs` (E,), which have just been sent `launches` (E balls)."""
+        if not len(envs):
+            return
+        k = self.cfg.branches
+        result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches, k, self.std, self.generator,
+                               windowed=self.windowed, window=TURN_WINDOW, offset_from=1)
+        best = result.score(self.cfg.score).reshape(len(envs), k).argmax(1)  # ties go to the lower branch: the policy first
+        chosen = np.arange(len(envs)) * k + best
+        self.held[torch.as_tensor(envs)] = result.offsets[torch.as_tensor(chosen)]
+        self.tally.planned += len(envs)
+        self.tally.forecast_hits += int(result.hit[chosen].sum())
+        self.tally.forecast_in += int(result.landed_in[chosen].sum())
+
+    def release(self, done: np.ndarray) -> None:
+        """Drop the offsets of the players whose ball is no longer coming (met, missed or gone)."""
+        self.held[torch.as_tensor(done)] = 0.0
+
+
+def play_planned(env: TennisEnv, planner: SwingPlanner) -> None:
+    """One session batch of `env` to its end, `planner` choosing each launched ball's offset."""
+    obs = env.observe()
+    for _ in range(env.max_episode_length):
+        before, launched = env.character.frame.features.clone(), env.balls_launched.copy()
+        obs, *_ = env.step(planner.act(obs))
+        planner.release(env.balls.state != INCOMING)
+        envs, launches = new_launches(env, before, launched)
+        planner.plan(envs, launches)
+

@@ -1,0 +1,83 @@
+import dataclasses
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import tennislab.control.plan as plan_module
+from tennislab.cli import main
+from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner
+from tennislab.control.policy import Controller
+from tennislab.control.search import Launches, own_launches, play_branches
+from tennislab.errors import UserError
+from tennislab.eval.protocol import protocol_task, run_sessions
+from tennislab.rl.vecenv import policy_observation
+
+from .test_search import synthetic_branches
+
+
+@pytest.fixture(scope="module")
+def tiny(tiny_checkpoint):
+    return Controller.load(tiny_checkpoint)
+
+
+def test_offsets_can_start_a_step_into_the_replay(tiny):
+    task = protocol_task(tiny, num_envs=2, balls=1, seed=5)
+    launches, _ = own_launches(tiny.actor, tiny.embedding, task)
+    actions = tiny.embedding.latent_dim + 3
+    late = play_branches(tiny.actor, tiny.embedding, task, launches.take(np.array([0])), 2, torch.full((actions,), 0.5),
+                         torch.Generator().manual_seed(0), offset_from=1)
+    with torch.no_grad():
+        applied = late.actions[1] - tiny.actor(policy_observation(late.obs[1]))
+    assert applied[0].abs().max() < 1e-5, "the launch step plays the policy's own action"
+    assert torch.allclose(applied[1:], late.offsets[1].expand_as(applied[1:]), atol=1e-5) and late.offsets[1].abs().max() > 0.1
+    assert not late.offset_on[1, 0].any() and late.offset_on[1, 1:].all()
+
+
+def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tiny, monkeypatch):
+    task = protocol_task(tiny, num_envs=3, balls=1, seed=5)
+    planner = SwingPlanner(tiny, task, PlanConfig(branches=3))
+    offsets = torch.arange(6, dtype=torch.float32)[:, None].expand(6, 2)  # play i has offset i
+    # Launch 0: its branch 2 lands in (best); launch 1: branches 0 and 1 miss equally near (a tie).
+    fake = synthetic_branches(hit=[True, True, True, False, False, False], hit_step=[3, 3, 3, -1, -1, -1], ball_reward=[0.0] * 6,
+                              closest=[0, 0, 0, 0.2, 0.2, 0.5], offsets=offsets, landed_in=[False, False, True, False, False, False])
+    monkeypatch.setattr(plan_module, "play_branches", lambda *args, **kwargs: fake)
+    planner.held = torch.zeros(3, 2)
+    planner.plan(np.array([2, 0]), Launches(torch.zeros(2, 288), None, np.zeros((2, 2)), np.ones(2, bool)))
+    assert planner.held[2].tolist() == [2.0, 2.0], "env 2 got launch 0's landing branch"
+    assert planner.held[0].tolist() == [3.0, 3.0], "env 0 got launch 1's branch 0 (the policy) of the tie"
+    assert planner.held[1].tolist() == [0.0, 0.0], "env 1 had no launch"
+    assert (planner.tally.planned, planner.tally.forecast_hits, planner.tally.forecast_in) == (2, 1, 1)
+    planner.release(np.array([True, False, False]))
+    assert planner.held[0].abs().sum() == 0 and planner.held[2].abs().sum() > 0
+
+
+def test_a_planner_without_noise_plays_exactly_as_the_policy(tiny):
+    alone, _ = run_sessions(tiny, sessions=2, balls=2, batch=2, seed=7, keep=0, progress=False)
+    tally = PlanTally()
+    still = PlanConfig(branches=2, latent_noise=0.0, correction_noise=0.0)
+    planned, _ = run_sessions(tiny, sessions=2, balls=2, batch=2, seed=7, keep=0, progress=False, plan=still, tally=tally)
+    for column in ("hit", "hit_frame", "launch_frame", "bounce_in"):
+        assert np.array_equal(alone[column], planned[column]), column
+    assert np.allclose(alone["reaction_distance"], planned["reaction_distance"], equal_nan=True)
+    assert tally.planned == 4, "every launched ball was planned"
+    summary = tally.summary(still)
+    assert summary["planned_balls"] == 4 and 0.0 <= summary["forecast_hit_rate"] <= 1.0
+
+
+def test_plan_settings_are_checked(tiny, tmp_path):
+    with pytest.raises(UserError, match="at least 2"):
+        PlanConfig(branches=1)
+    with pytest.raises(UserError, match="kinematic"):
+        SwingPlanner(tiny, dataclasses.replace(protocol_task(tiny, 1, 1, 0), world="physics"), PlanConfig(branches=4))
+    assert main(["eval", "x.pt", "--world", "physics", "--plan.branches", "4", "--out", str(tmp_path / "o")]) == 2
+
+
+def test_eval_reports_what_the_planner_forecast(tiny_checkpoint, tmp_path):
+    out = tmp_path / "eval"
+    assert main(["eval", str(tiny_checkpoint), "--sessions", "2", "--balls", "1", "--batch", "2", "--records", "0", "--no-analyses",
+                 "--plan.branches", "3", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["plan"]["branches"] == 3 and metrics["plan"]["planned_balls"] == 2
+    assert metrics["sessions"]["balls"] == 2
