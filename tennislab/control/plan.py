@@ -10,11 +10,12 @@ every other with one held offset of the action mean), the replays are ranked as 
 ranks them (`Branches.score`: by default where the return goes), and the best offset is added to
 the policy's actions until that ball is met or gone.
 
-The replays start from the character's pose features and see the ball from its launch; the
-player learns of a launch only after the step that made it, so the offsets start a step into
-each replay (`offset_from=1`) as they do in play. The replay is not the play itself (the
-observation's racket velocity and the aims' search state start afresh), so a planned outcome is
-a forecast: the planner counts what it forecast beside what happened.
+The replays start from the character's pose features and the observation the policy had there,
+and see the ball from its launch; the player learns of a launch only after the step that made it, so the
+offsets start a step into each replay (`offset_from=1`) as they do in play. The replay is not
+the play itself (the aims' search state starts afresh, and the pose is rebuilt from its
+features), so a planned outcome is a forecast: the planner counts what it forecast beside what
+happened.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ import torch
 from tennislab.control.balls import INCOMING
 from tennislab.control.env import TaskConfig, TennisEnv
 from tennislab.control.policy import Controller
-from tennislab.control.search import Launches, ScoreKind, branch_noise, new_launches, play_branches
+from tennislab.control.search import Launches, ScoreKind, before_step, branch_noise, new_launches, play_branches
 from tennislab.errors import UserError
 
 
@@ -114,9 +115,8 @@ def play_planned(env: TennisEnv, planner: SwingPlanner) -> None:
     """One session batch of `env` to its end, `planner` choosing each launched ball's offset."""
     obs = env.observe()
     for _ in range(env.max_episode_length):
-        before, launched = env.character.frame.features.clone(), env.balls_launched.copy()
+        before = before_step(env, obs)
         obs, *_ = env.step(planner.act(obs))
         planner.release(env.balls.state != INCOMING)
-        envs, launches = new_launches(env, before, launched)
-        planner.plan(envs, launches)
+        planner.plan(*new_launches(env, before))
 

@@ -9,7 +9,8 @@ import tennislab.control.plan as plan_module
 from tennislab.cli import main
 from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner
 from tennislab.control.policy import Controller
-from tennislab.control.search import Launches, own_launches, play_branches
+from tennislab.control.env import TennisEnv
+from tennislab.control.search import Launches, before_step, new_launches, own_launches, play_branches
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task, run_sessions
 from tennislab.rl.vecenv import policy_observation
@@ -35,6 +36,27 @@ def test_offsets_can_start_a_step_into_the_replay(tiny):
     assert not late.offset_on[1, 0].any() and late.offset_on[1, 1:].all()
 
 
+def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny):
+    tiny = tiny.with_constraints(True, True)  # the aims' searches carry state from step to step too
+    task = protocol_task(tiny, num_envs=1, balls=2, seed=5)
+    env = TennisEnv(tiny.embedding, task)
+    obs, seen, found = env.observe(), [], []
+    for _ in range(env.max_episode_length):
+        before = before_step(env, obs)
+        seen.append(obs.clone())
+        obs, *_ = env.step(tiny.act(obs))
+        envs, launches = new_launches(env, before)
+        if len(envs):
+            found.append((len(seen) - 1, launches))
+    (first, _), (second, launches) = found
+    assert second > first, "the second ball, whose observation before launch holds the first one's target"
+    replay = play_branches(tiny.actor, tiny.embedding, task, launches, 2, torch.zeros(env.num_actions), torch.Generator().manual_seed(0))
+    assert torch.equal(replay.obs[0, 0], seen[second][0])
+    # The pose rebuilt from its features plays on as the play did, to float error.
+    steps = min(replay.obs.shape[1], len(seen) - second)
+    assert torch.allclose(replay.obs[0, 1:steps], torch.cat(seen[second + 1 : second + steps]), atol=1e-3)
+
+
 def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tiny, monkeypatch):
     task = protocol_task(tiny, num_envs=3, balls=1, seed=5)
     planner = SwingPlanner(tiny, task, PlanConfig(branches=3))
@@ -44,7 +66,8 @@ def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tin
                               closest=[0, 0, 0, 0.2, 0.2, 0.5], offsets=offsets, landed_in=[False, False, True, False, False, False])
     monkeypatch.setattr(plan_module, "play_branches", lambda *args, **kwargs: fake)
     planner.held = torch.zeros(3, 2)
-    planner.plan(np.array([2, 0]), Launches(torch.zeros(2, 288), None, np.zeros((2, 2)), np.ones(2, bool)))
+    planner.plan(np.array([2, 0]), Launches(torch.zeros(2, 288), torch.zeros(2, 4), torch.zeros(2, 288), torch.zeros(2, 3), np.zeros((2, 2, 3)), None, np.zeros((2, 2)),
+                                                   np.ones(2, bool)))
     assert planner.held[2].tolist() == [2.0, 2.0], "env 2 got launch 0's landing branch"
     assert planner.held[0].tolist() == [3.0, 3.0], "env 0 got launch 1's branch 0 (the policy) of the tie"
     assert planner.held[1].tolist() == [0.0, 0.0], "env 1 had no launch"
