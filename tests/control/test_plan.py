@@ -8,7 +8,6 @@ import torch
 import tennislab.control.plan as plan_module
 from tennislab.cli import main
 from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner
-from tennislab.control.policy import Controller
 from tennislab.control.env import TennisEnv
 from tennislab.control.search import Launches, before_step, new_launches, own_launches, play_branches
 from tennislab.errors import UserError
@@ -16,11 +15,6 @@ from tennislab.eval.protocol import protocol_task, run_sessions
 from tennislab.rl.vecenv import policy_observation
 
 from .test_search import synthetic_branches
-
-
-@pytest.fixture(scope="module")
-def tiny(tiny_checkpoint):
-    return Controller.load(tiny_checkpoint)
 
 
 def test_offsets_can_start_a_step_into_the_replay(tiny):

@@ -112,11 +112,6 @@ def test_an_anchor_is_drawn_in_proportion_to_the_kept_rows_and_leaves_them_as_th
     assert len(set(drawn.tolist())) == 6
 
 
-@pytest.fixture(scope="module")
-def tiny(tiny_checkpoint):
-    return Controller.load(tiny_checkpoint)
-
-
 def test_every_launch_of_the_policys_play_is_kept(tiny):
     task = protocol_task(tiny, num_envs=2, balls=3, seed=5)
     launches, hit_rate = own_launches(tiny.actor, tiny.embedding, task)
