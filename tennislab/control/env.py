@@ -35,7 +35,7 @@ from tennislab.control.character import CharacterConfig, CharacterFrame, Kinemat
 from tennislab.control.face import PHYSICS_FACE_AIM, FaceAim, aim_faces, sweep_ahead, within_reach
 from tennislab.control.physics import Lead, SimulatedBody
 from tennislab.control.reach import BallReach, reach_balls
-from tennislab.control.serve import ServeStarts, concat_launches, serve_starts, serve_targets
+from tennislab.control.serve import ServeStarts, serve_starts, serve_targets
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
@@ -205,7 +205,7 @@ class TennisEnv:
         forecast tracks and hitting points (a toss's: its serve's contact)."""
         self.launcher_balls = len(pool.pos)
         if self.serves is not None:
-            pool = concat_launches(pool, self.serves.toss)
+            pool = Launch.concatenate([pool, self.serves.toss])
         self.pool = pool
         self.pool_track = launch_tracks(pool, self.flight, self.fps, self.cfg.rules.max_incoming_s, self.substeps)
         self.hit_frame, self.hit_xy = hitting_points(self.pool_track, pool.bounce_time * self.fps, self.cfg.hitting_height_m)

@@ -98,9 +98,3 @@ def serve_targets(root_x: np.ndarray, rng: np.random.Generator) -> np.ndarray:
     side = np.where(root_x >= 0.0, 1.0, -1.0)
     x = -side * rng.uniform(*SERVE_BOX_X, len(root_x))
     return np.stack([x, rng.uniform(*SERVE_BOX_Y, len(root_x))], axis=1)
-
-
-def concat_launches(a: Launch, b: Launch) -> Launch:
-    """The balls of a, then those of b."""
-    return Launch(*(np.concatenate([getattr(a, f), getattr(b, f)]) for f in ("pos", "vel", "spin", "bounce_pos", "bounce_time", "interval")),
-                  acceptance=a.acceptance)
