@@ -10,12 +10,12 @@ every other with one held offset of the action mean), the replays are ranked as 
 ranks them (`Branches.score`: by default where the return goes), and the best offset is added to
 the policy's actions until that ball is met or gone.
 
-The replays start from the character's pose features and the observation the policy had there,
-and see the ball from its launch; the player learns of a launch only after the step that made it, so the
-offsets start a step into each replay (`offset_from=1`) as they do in play. The replay is not
-the play itself (the aims' search state starts afresh, and the pose is rebuilt from its
-features), so a planned outcome is a forecast: the planner counts what it forecast beside what
-happened.
+The replays start where play was before the launch (`search.PlayState`: the observation, the
+MVAE rollout's state and the aims') and see the ball from its launch; the player learns of a
+launch only after the step that made it, so the offsets start a step into each replay
+(`offset_from=1`) as they do in play. The replay is not the play itself (its frame is rebuilt
+from the pose features, to float error), so a planned outcome is a forecast: the planner counts
+what it forecast beside what happened.
 """
 
 from __future__ import annotations
@@ -115,8 +115,8 @@ def play_planned(env: TennisEnv, planner: SwingPlanner) -> None:
     """One session batch of `env` to its end, `planner` choosing each launched ball's offset."""
     obs = env.observe()
     for _ in range(env.max_episode_length):
-        before = before_step(env, obs)
+        before, launched = before_step(env, obs)
         obs, *_ = env.step(planner.act(obs))
         planner.release(env.balls.state != INCOMING)
-        planner.plan(*new_launches(env, before))
+        planner.plan(*new_launches(env, before, launched))
 

@@ -157,52 +157,56 @@ AIM_ERROR_SCALE_M = 5.0
 """the aim score's return at this distance from its target counts half as near as one on it"""
 
 
-@dataclasses.dataclass
-class Launches:
-    """L moments of the policy's play just before a ball was launched at it."""
+@dataclasses.dataclass(frozen=True)
+class PlayState:
+    """What a launch's replay starts from: the play's state before a step (`before_step`), so
+    that the replay plays on as the play did. A reset to the frame's features would condition the
+    MVAE on the corrected pose and start with no phase, racket speed, last target or aim."""
 
     features: torch.Tensor  # (L, 288) the kinematic character's pose features
     observation: torch.Tensor  # (L, D) what the policy saw then
     condition: torch.Tensor  # (L, 288) the MVAE's normalised condition then: its last decoded frame, before corrections and constraints
     root: torch.Tensor      # (L, 3) and the root its rollout integrates from
     aims: np.ndarray        # (L, 2, 3) the face aim's turn and the racket reach's shift then (their searches start there)
+
+    def take(self, rows: np.ndarray) -> "PlayState":
+        at = torch.as_tensor(rows)
+        return PlayState(self.features[at], self.observation[at], self.condition[at], self.root[at], self.aims[rows])
+
+    @staticmethod
+    def concatenate(parts: list["PlayState"]) -> "PlayState":
+        return PlayState(*(torch.cat([getattr(p, name) for p in parts]) for name in ("features", "observation", "condition", "root")),
+                         np.concatenate([p.aims for p in parts]))
+
+
+@dataclasses.dataclass
+class Launches:
+    """L moments of the policy's play just before a ball was launched at it."""
+
+    state: PlayState        # the play's state then
     ball: Launch            # the L balls that came
     target: np.ndarray      # (L, 2) their asked bounce points
     topspin: np.ndarray     # (L,) and spins
 
     def __len__(self) -> int:
-        return len(self.features)
+        return len(self.target)
 
     def take(self, rows: np.ndarray) -> "Launches":
-        at = torch.as_tensor(rows)
-        return Launches(self.features[at], self.observation[at], self.condition[at], self.root[at], self.aims[rows], self.ball.take(rows),
-                        self.target[rows], self.topspin[rows])
+        return Launches(self.state.take(rows), self.ball.take(rows), self.target[rows], self.topspin[rows])
 
     @staticmethod
     def concatenate(parts: list["Launches"]) -> "Launches":
-        return Launches(torch.cat([p.features for p in parts]), torch.cat([p.observation for p in parts]),
-                        torch.cat([p.condition for p in parts]), torch.cat([p.root for p in parts]), np.concatenate([p.aims for p in parts]),
-                        Launch.concatenate([p.ball for p in parts]), np.concatenate([p.target for p in parts]),
-                        np.concatenate([p.topspin for p in parts]))
+        return Launches(PlayState.concatenate([p.state for p in parts]), Launch.concatenate([p.ball for p in parts]),
+                        np.concatenate([p.target for p in parts]), np.concatenate([p.topspin for p in parts]))
 
 
-@dataclasses.dataclass(frozen=True)
-class BeforeStep:
-    """What a launch's replay starts from, taken before each step of play (`before_step`)."""
-
-    features: torch.Tensor
-    observation: torch.Tensor
-    condition: torch.Tensor
-    root: torch.Tensor
-    aims: np.ndarray
-    launched: np.ndarray    # `env.balls_launched`
-
-
-def before_step(env: TennisEnv, obs: torch.Tensor) -> BeforeStep:
-    """The state before a step of `env` that will be played from observation `obs`."""
+def before_step(env: TennisEnv, obs: torch.Tensor) -> tuple[PlayState, np.ndarray]:
+    """The state of every environment before a step of `env` played from observation `obs`, and
+    `env.balls_launched` then (`new_launches` tells the launches of the step by it)."""
     rollout = env.character.rollout
-    return BeforeStep(env.character.frame.features.clone(), obs.clone(), rollout.condition.clone(), rollout.root.clone(),
-                      np.stack([env.face_turn, env.ball_shift], 1), env.balls_launched.copy())
+    state = PlayState(env.character.frame.features.clone(), obs.clone(), rollout.condition.clone(), rollout.root.clone(),
+                      np.stack([env.face_turn, env.ball_shift], 1))
+    return state, env.balls_launched.copy()
 
 
 def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
@@ -212,22 +216,20 @@ def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskC
     obs = env.observe()
     found = []
     for _ in tqdm(range(env.max_episode_length), desc="own play", unit="frame", disable=not progress):
-        before = before_step(env, obs)
+        before, launched = before_step(env, obs)
         with torch.no_grad():
             action = actor(policy_observation(obs))
         obs, *_ = env.step(action)
-        found.append(new_launches(env, before)[1])
+        found.append(new_launches(env, before, launched)[1])
     shots = env.balls.take_finished()
     return Launches.concatenate(found), float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
 
 
-def new_launches(env: TennisEnv, before: BeforeStep) -> tuple[np.ndarray, Launches]:
-    """The environments that launched a ball in the step just taken, and those balls with the state `before` it."""
-    new = np.nonzero(env.balls_launched > before.launched)[0]
-    at = torch.as_tensor(new)
-    return new, Launches(before.features[at], before.observation[at], before.condition[at], before.root[at], before.aims[new],
-                         env.pool.take(env.pick[new]),
-                         env.target[new], env.target_topspin[new])
+def new_launches(env: TennisEnv, before: PlayState, launched: np.ndarray) -> tuple[np.ndarray, Launches]:
+    """The environments that launched a ball in the step just taken, and those balls with the state
+    `before` it (`launched`: `env.balls_launched` then, as `before_step` gives both)."""
+    new = np.nonzero(env.balls_launched > launched)[0]
+    return new, Launches(before.take(new), env.pool.take(env.pick[new]), env.target[new], env.target_topspin[new])
 
 
 def branch_noise(task: TaskConfig, latent_dim: int, latent_noise: float, correction_noise: float,
@@ -289,7 +291,8 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     frames = int(np.ceil(task.rules.max_incoming_s * embedding.fps)) + extra_frames + 2
     replay_task = dataclasses.replace(task, num_envs=n, episode_frames=frames + 1, launch_pool=1, max_balls=None,
                                       stagger_episodes=False, terminate_on_fall=False, serve_fraction=0.0)
-    env = DemonstrationEnv(embedding, replay_task, launches.features.repeat_interleave(k, 0), launches.ball, schedule)
+    start = launches.state
+    env = DemonstrationEnv(embedding, replay_task, start.features.repeat_interleave(k, 0), launches.ball, schedule)
     steps = min(frames, 1 + int(env.hit_frame[:g].max()) + extra_frames)
     offsets = torch.randn(n, offset_std.numel(), generator=generator) * offset_std
     offsets[::k] = 0.0
@@ -301,13 +304,11 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     ball_reward, landed_in, closest = np.zeros(n), np.zeros(n, bool), np.full(n, np.inf)
     bounce_error, right_spin = np.full(n, np.inf), np.zeros(n, bool)
     contact = {key: np.full_like(value, np.nan) for key, value in env.balls.contact.items()}
-    # Play on from where the play was: its observation, the MVAE's own state and the aims' (a reset
-    # to the frame's features would condition on the corrected pose and start with no phase,
-    # racket speed or aim).
-    env.character.rollout.condition[:] = launches.condition.repeat_interleave(k, 0)
-    env.character.rollout.root[:] = launches.root.repeat_interleave(k, 0)
-    env.face_turn[:], env.ball_shift[:] = np.repeat(launches.aims[:, 0], k, 0), np.repeat(launches.aims[:, 1], k, 0)
-    obs = launches.observation.repeat_interleave(k, 0)
+    # Play on from where the play was (`PlayState`): the MVAE's own state, the aims' and the observation.
+    env.character.rollout.condition[:] = start.condition.repeat_interleave(k, 0)
+    env.character.rollout.root[:] = start.root.repeat_interleave(k, 0)
+    env.face_turn[:], env.ball_shift[:] = np.repeat(start.aims[:, 0], k, 0), np.repeat(start.aims[:, 1], k, 0)
+    obs = start.observation.repeat_interleave(k, 0)
     for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
         with torch.no_grad():
             near = torch.as_tensor((t >= hitting_step - window[0]) & (t <= hitting_step + window[1]))

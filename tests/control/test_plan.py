@@ -36,10 +36,10 @@ def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny):
     env = TennisEnv(tiny.embedding, task)
     obs, seen, found = env.observe(), [], []
     for _ in range(env.max_episode_length):
-        before = before_step(env, obs)
+        before, launched = before_step(env, obs)
         seen.append(obs.clone())
         obs, *_ = env.step(tiny.act(obs))
-        envs, launches = new_launches(env, before)
+        envs, launches = new_launches(env, before, launched)
         if len(envs):
             found.append((len(seen) - 1, launches))
     (first, _), (second, launches) = found
@@ -60,8 +60,7 @@ def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tin
                               closest=[0, 0, 0, 0.2, 0.2, 0.5], offsets=offsets, landed_in=[False, False, True, False, False, False])
     monkeypatch.setattr(plan_module, "play_branches", lambda *args, **kwargs: fake)
     planner.held = torch.zeros(3, 2)
-    planner.plan(np.array([2, 0]), Launches(torch.zeros(2, 288), torch.zeros(2, 4), torch.zeros(2, 288), torch.zeros(2, 3), np.zeros((2, 2, 3)), None, np.zeros((2, 2)),
-                                                   np.ones(2, bool)))
+    planner.plan(np.array([2, 0]), Launches(None, None, np.zeros((2, 2)), np.ones(2, bool)))
     assert planner.held[2].tolist() == [2.0, 2.0], "env 2 got launch 0's landing branch"
     assert planner.held[0].tolist() == [3.0, 3.0], "env 0 got launch 1's branch 0 (the policy) of the tie"
     assert planner.held[1].tolist() == [0.0, 0.0], "env 1 had no launch"

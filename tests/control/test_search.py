@@ -116,7 +116,7 @@ def test_every_launch_of_the_policys_play_is_kept(tiny):
     task = protocol_task(tiny, num_envs=2, balls=3, seed=5)
     launches, hit_rate = own_launches(tiny.actor, tiny.embedding, task)
     assert len(launches) == 6 and 0.0 <= hit_rate <= 1.0
-    assert launches.features.shape == (6, 288) and (launches.features[:, 1] < 0).all(), "the player stands in its own half"
+    assert launches.state.features.shape == (6, 288) and (launches.state.features[:, 1] < 0).all(), "the player stands in its own half"
     assert (launches.ball.pos[:, 1] > 0).all() and (launches.ball.vel[:, 1] < 0).all(), "the balls come from the far side"
     assert launches.target.shape == (6, 2) and launches.topspin.shape == (6,)
 
