@@ -481,11 +481,22 @@ class DemonstrationEnv(TennisEnv):
     """The tennis task replaying demonstrations: each environment starts at its clip's first frame
     and receives its scheduled balls (with scheduled targets where given)."""
 
-    def __init__(self, embedding: MotionEmbedding, cfg: TaskConfig, start: torch.Tensor, pool: Launch, schedule: BallSchedule) -> None:
+    def __init__(self, embedding: MotionEmbedding, cfg: TaskConfig, start: torch.Tensor, pool: Launch, schedule: BallSchedule,
+                 first_gaze: Optional[np.ndarray] = None) -> None:
         self.demo_start, self.schedule = start, schedule
+        self.first_gaze = first_gaze
+        """(N, 3) where each player looks in its first step (NaN: nowhere), for replays of play
+        that looked at a ball then (the returned ball of a rally, another still in play); unset,
+        at its own balls only"""
         self.cursor = np.zeros(len(start), int)
         super().__init__(embedding, cfg)
         self.set_pool(pool)
+
+    def gaze_targets(self) -> np.ndarray:
+        own = super().gaze_targets()
+        if self.first_gaze is None:
+            return own
+        return np.where((self.balls.frame == 0)[:, None], self.first_gaze, own)
 
     def _start_features(self, envs: np.ndarray) -> torch.Tensor:
         return self.demo_start[torch.as_tensor(envs)].clone()

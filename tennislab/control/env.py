@@ -295,9 +295,8 @@ class TennisEnv:
             raise ValueError(f"actions must be finite ({self.num_envs}, {self.num_actions})")
         latent, corrections = actions[:, : self.embedding.latent_dim], actions[:, self.embedding.latent_dim :]
         before = self.player_frame
-        gaze = torch.as_tensor(np.where(self.balls.in_play[:, None], self.balls.pos, np.nan), dtype=torch.float32)
         self.prev_racket = before.racket_centre.clone()
-        frame = self.character.step(latent, corrections, gaze)
+        frame = self.character.step(latent, corrections, torch.as_tensor(self.gaze_targets(), dtype=torch.float32))
         lead = None
         if cfg.character.constraints.aim_face or cfg.character.constraints.reach_ball:
             frame, lead = self._aim_racket()
@@ -322,6 +321,11 @@ class TennisEnv:
             self._reset(done)
         self.sim_seconds += time.perf_counter() - t0
         return self.observe(), reward, terminated, truncated, info
+
+    def gaze_targets(self) -> np.ndarray:
+        """(N, 3) what each player's eyes follow in the step about to be played: its ball while in
+        play (NaN: nothing, the head is left as the MVAE has it)."""
+        return np.where(self.balls.in_play[:, None], self.balls.pos, np.nan)
 
     def _aim_racket(self) -> tuple[CharacterFrame, Lead | None]:
         """The character's frame with the racket reach (`reach.reach_balls`) and the face aim

@@ -23,14 +23,16 @@ from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.control.env import build_observation, stroke_side
 from tennislab.control.face import PHYSICS_FACE_AIM, FaceAim, aim_faces, sweep_ahead, within_reach
 from tennislab.control.physics import DEFAULT_TRACKER, Lead, SimulatedBody, require_tracker
+from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner
 from tennislab.control.policy import Controller
 from tennislab.control.reach import BallReach, reach_balls
+from tennislab.control.search import Launches, PlayState
 from tennislab.court.geometry import in_singles
 from tennislab.errors import UserError
 from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
 from tennislab.kinematics.rotations import quat_multiply
 from tennislab.physics.forecast import RollingForecast
-from tennislab.physics.launcher import LAUNCHERS, sample_launches
+from tennislab.physics.launcher import LAUNCHERS, Launch, sample_launches
 from tennislab.sim.world import ball_flight
 
 HALF_TURN = np.array([-1.0, -1.0, 1.0])
@@ -72,6 +74,9 @@ class RallyConfig:
     fall_distance_m: float = 0.5
     """physics world: a simulated player whose joints are on average farther than this from its
     target pose has fallen, and gets up on its target (counted in the summary's `falls`)"""
+    plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`; kinematic world):
+    each receiver replays the ball handed to it `plan.branches` times before it plays it"""
 
     def __post_init__(self) -> None:
         if self.world not in ("kinematic", "physics"):
@@ -84,6 +89,8 @@ class RallyConfig:
             raise UserError(f"physics_hz must be a multiple of 30, got {self.physics_hz}")
         if self.fall_distance_m <= 0:
             raise UserError(f"fall_distance_m must be positive, got {self.fall_distance_m}")
+        if self.plan.on and self.world != "kinematic":
+            raise UserError("swing planning replays the kinematic world: leave out --world physics")
 
 
 class Rally:
@@ -134,6 +141,12 @@ class Rally:
         self.ball_shift = np.zeros((r, 3))
         """the racket reach's head shift of each court's receiver on the last frame (court frame)"""
         self.history: dict[str, list] = {"root": [], "rot": [], "phase": [], "ball": []}
+        self.handed = np.zeros(r, bool)
+        """courts whose ball was fed or handed to its receiver in this step"""
+        self.planners = ([SwingPlanner(c, dataclasses.replace(c.task, num_envs=r, world="kinematic", physics_hz=cfg.physics_hz, surface=cfg.surface),
+                                       dataclasses.replace(cfg.plan, seed=cfg.plan.seed + i), PlanTally())
+                          for i, c in enumerate(self.controllers)] if cfg.plan.on else [])
+        """each player's swing planner (`RallyConfig.plan`), playing in its place"""
 
     # -- targets and frames -----------------------------------------------------------------------
 
@@ -159,19 +172,24 @@ class Rally:
         before = list(self.played)
         in_play = self.balls.in_play
         forecast = self.forecast.positions[:, :: self.stride]
+        states = []
         for i, (player, controller) in enumerate(zip(self.players, self.controllers)):
             side = -1 if i == 0 else 1
             incoming = (self.balls.state == INCOMING) & (self.receiver == i) & ~self.over
             obs = build_observation(self.played[i], self.prev_racket[i], self.fps, to_player(forecast, side), incoming,
                                     to_player(self.balls.vel, side), self.target_own[i], self.topspin[i])
-            actions = controller.act(obs)
+            gaze = np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan)
+            if self.planners:
+                states.append(PlayState.of(player, obs, self._own_aims(i), gaze))
+            actions = (self.planners[i] if self.planners else controller).act(obs)
             latent, corrections = actions[:, : controller.embedding.latent_dim], actions[:, controller.embedding.latent_dim :]
-            gaze = torch.as_tensor(np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan), dtype=torch.float32)
             self.prev_racket[i] = self.played[i].racket_centre.clone()
-            player.step(latent, corrections, gaze)
+            player.step(latent, corrections, torch.as_tensor(gaze, dtype=torch.float32))
         leads = self._aim_rackets() if (self.aiming | self.reaching).any() else [None] * len(self.players)
         for i, player in enumerate(self.players):
             self.played[i] = self.bodies[i].step(player.frame, leads[i]) if self.bodies else player.frame
+        self.handed[:] = False
+        self.forecast.advance()  # the frame's flight; the balls hit or fed in it are forecast afresh after it
         self._fly(before)
         self.frame += 1
         self.balls.frame += 1
@@ -179,9 +197,36 @@ class Rally:
         next_point = self.over & (self.balls.state == IDLE) & (self.point + 1 < cfg.points)
         if first or next_point.any():
             self._launch_feed(np.ones(cfg.rallies, bool) if first else next_point)
-        self.forecast.advance()
         self._judge()
+        if self.planners:
+            self._plan(states)
         self._record()
+
+    def _own_aims(self, player: int) -> np.ndarray:
+        """(R, 2, 3) the face aim's turn and the racket reach's shift `player` plays with now, in
+        its own frame (zero on the courts where it does not receive)."""
+        mine = (self.receiver == player)[:, None, None]
+        shift = self.ball_shift * (HALF_TURN if player == 1 else 1.0)
+        return np.where(mine, np.stack([self.face_turn, shift], 1), 0.0)
+
+    def _plan(self, states: list[PlayState]) -> None:
+        """Each planner drops the offsets of the balls it no longer receives and plans those just
+        handed to it that will bounce in its court (the others end the rally where they bounce),
+        from its state before this step, batched over the courts."""
+        incoming = (self.balls.state == INCOMING) & ~self.over
+        for i, (planner, state) in enumerate(zip(self.planners, states)):
+            mine = incoming & (self.receiver == i)
+            planner.release(~mine)
+            courts = np.flatnonzero(self.handed & mine)
+            if not len(courts):
+                continue
+            side = -1 if i == 0 else 1
+            ball = Launch.in_flight(*(to_player(a[courts], side) for a in (self.balls.pos, self.balls.vel, self.balls.spin)), self.flight)
+            bounce = ball.bounce_pos[:, :2]
+            keep = np.isfinite(bounce[:, 0]) & in_singles(np.nan_to_num(bounce), -1)
+            rows = np.flatnonzero(keep)
+            planner.plan(courts[rows], Launches(state.take(courts[rows]), ball.take(rows), self.target_own[i, courts[rows]],
+                                                self.topspin[i, courts[rows]]))
 
     def _aim_rackets(self) -> list[Lead | None]:
         """The racket reach (`reach.reach_balls`) and the face aim (`face.aim_faces`) of the
@@ -230,6 +275,7 @@ class Rally:
         root = self.played[0].root_pos[torch.as_tensor(np.nonzero(mask)[0]), :2].double().numpy()
         self.balls.launch(mask, self.feed.pos[rally], self.feed.vel[rally], self.feed.spin[rally], self.target_own[0, mask],
                           self.topspin[0, mask], root, rally, hitter=0)
+        self.handed |= mask
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])
 
     def _fly(self, before: list[CharacterFrame]) -> None:
@@ -262,6 +308,7 @@ class Rally:
         root_xy = np.where((new == 1)[:, None], roots[1], roots[0])[:, :2]
         self.balls.handoff(mask, target_court[mask], topspin[mask], root_xy[mask], new[mask])
         self.receiver[mask] = new[mask]
+        self.handed |= mask
         self.face_turn[mask] = 0.0  # the turn was the hitter's
         self.ball_shift[mask] = 0.0
         self.forecast.reset(mask, self.balls.pos[mask], self.balls.vel[mask], self.balls.spin[mask])

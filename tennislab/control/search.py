@@ -45,7 +45,7 @@ from tqdm import tqdm
 
 from tennislab.config import from_dict, to_dict, write_resolved_config
 from tennislab.control.balls import INCOMING
-from tennislab.control.character import NUM_CORRECTIONS, NUM_RACKET_TURN
+from tennislab.control.character import NUM_CORRECTIONS, NUM_RACKET_TURN, KinematicCharacter
 from tennislab.control.demos import NEVER, BallSchedule, DemonstrationEnv, LabelledStates, Played, clone
 from tennislab.control.env import TaskConfig, TennisEnv
 from tennislab.control.face import SolvedTurns, solve_turns
@@ -168,15 +168,25 @@ class PlayState:
     condition: torch.Tensor  # (L, 288) the MVAE's normalised condition then: its last decoded frame, before corrections and constraints
     root: torch.Tensor      # (L, 3) and the root its rollout integrates from
     aims: np.ndarray        # (L, 2, 3) the face aim's turn and the racket reach's shift then (their searches start there)
+    gaze: np.ndarray        # (L, 3) what the eyes followed in that step (NaN: nothing), e.g. the ball a rally's return was hit from
+
+    @staticmethod
+    def of(character: KinematicCharacter, observation: torch.Tensor, aims: np.ndarray, gaze: np.ndarray) -> "PlayState":
+        """The state of a kinematic `character` (N players) about to play from `observation`, with
+        its aims (N, 2, 3) then (the face aim's turn and the racket reach's shift) and its gaze
+        target in the step (N, 3), all in its own frame."""
+        rollout = character.rollout
+        return PlayState(character.frame.features.clone(), observation.clone(), rollout.condition.clone(), rollout.root.clone(),
+                         np.array(aims, dtype=float), np.array(gaze, dtype=float))
 
     def take(self, rows: np.ndarray) -> "PlayState":
-        at = torch.as_tensor(rows)
-        return PlayState(self.features[at], self.observation[at], self.condition[at], self.root[at], self.aims[rows])
+        return PlayState(**{f.name: getattr(self, f.name)[torch.as_tensor(rows) if isinstance(getattr(self, f.name), torch.Tensor) else rows]
+                            for f in dataclasses.fields(self)})
 
     @staticmethod
     def concatenate(parts: list["PlayState"]) -> "PlayState":
-        return PlayState(*(torch.cat([getattr(p, name) for p in parts]) for name in ("features", "observation", "condition", "root")),
-                         np.concatenate([p.aims for p in parts]))
+        join = lambda values: torch.cat(values) if isinstance(values[0], torch.Tensor) else np.concatenate(values)
+        return PlayState(**{f.name: join([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(PlayState)})
 
 
 @dataclasses.dataclass
@@ -203,10 +213,7 @@ class Launches:
 def before_step(env: TennisEnv, obs: torch.Tensor) -> tuple[PlayState, np.ndarray]:
     """The state of every environment before a step of `env` played from observation `obs`, and
     `env.balls_launched` then (`new_launches` tells the launches of the step by it)."""
-    rollout = env.character.rollout
-    state = PlayState(env.character.frame.features.clone(), obs.clone(), rollout.condition.clone(), rollout.root.clone(),
-                      np.stack([env.face_turn, env.ball_shift], 1))
-    return state, env.balls_launched.copy()
+    return PlayState.of(env.character, obs, np.stack([env.face_turn, env.ball_shift], 1), env.gaze_targets()), env.balls_launched.copy()
 
 
 def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
@@ -292,7 +299,8 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     replay_task = dataclasses.replace(task, num_envs=n, episode_frames=frames + 1, launch_pool=1, max_balls=None,
                                       stagger_episodes=False, terminate_on_fall=False, serve_fraction=0.0)
     start = launches.state
-    env = DemonstrationEnv(embedding, replay_task, start.features.repeat_interleave(k, 0), launches.ball, schedule)
+    env = DemonstrationEnv(embedding, replay_task, start.features.repeat_interleave(k, 0), launches.ball, schedule,
+                           first_gaze=np.repeat(start.gaze, k, 0))
     steps = min(frames, 1 + int(env.hit_frame[:g].max()) + extra_frames)
     offsets = torch.randn(n, offset_std.numel(), generator=generator) * offset_std
     offsets[::k] = 0.0

@@ -163,6 +163,11 @@ def summarize_rallies(shots: ShotTable) -> dict[str, Any]:
         },
         "longest_rally": int(rallies[np.argmax(length)]),
         "unfinished": int((~ended).sum()),
+        "received": {
+            str(int(h)): {"balls": int((shots["hitter"] == h).sum()), "hit": int((shots["hit"] & (shots["hitter"] == h)).sum()),
+                          "in": int((shots["bounce_in"] & (shots["hitter"] == h)).sum())}
+            for h in np.unique(shots["hitter"])
+        },
         "ended_by": {
             str(int(h)): {"missed": int((missed & (hitters == h)).sum()), "out": int((~missed & (hitters == h)).sum())}
             for h in np.unique(hitters)

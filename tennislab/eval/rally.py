@@ -19,6 +19,7 @@ import torch
 
 from tennislab.config import write_resolved_config
 from tennislab.control.physics import DEFAULT_TRACKER
+from tennislab.control.plan import PlanConfig
 from tennislab.control.policy import Controller, shipped_policy
 from tennislab.control.rally import Rally, RallyConfig
 from tennislab.errors import UserError
@@ -64,6 +65,9 @@ class RallyArgs:
     reach_ball: Optional[bool] = True
     """both players move the racket head onto a ball they would just miss (beyond the paper:
     `tennislab.control.reach.reach_balls`; on by default); None, each as its controller was trained"""
+    plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`; kinematic world only):
+    `--plan.branches K` has each receiver replay the ball handed to it K times and play the best"""
 
 
 def _controller(name: str) -> Controller:
@@ -84,7 +88,7 @@ def run(args: RallyArgs) -> dict:
     near, far = (_controller(name).with_constraints(args.aim_face, args.reach_ball) for name in (args.near, args.far))
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,
-                                         fall_distance_m=args.fall_distance_m))
+                                         fall_distance_m=args.fall_distance_m, plan=args.plan))
     shots = rally.play()
     court = busiest_court(shots, args.courts, args.points)
     record = rally.record(court, shots)
@@ -92,6 +96,8 @@ def run(args: RallyArgs) -> dict:
                "aim_face": {"near": near.task.character.constraints.aim_face, "far": far.task.character.constraints.aim_face},
                "reach_ball": {"near": near.task.character.constraints.reach_ball, "far": far.task.character.constraints.reach_ball},
                "rallies": summarize_rallies(shots)}
+    if rally.planners:
+        summary["plan"] = {side: p.tally.summary(args.plan) for side, p in zip(("near", "far"), rally.planners)}
     if rally.bodies:
         summary["falls"] = {"near": rally.bodies[0].falls, "far": rally.bodies[1].falls}
     args.out.mkdir(parents=True, exist_ok=True)
@@ -130,6 +136,9 @@ def _describe(summary: dict, first: "object", out: Path) -> str:
     hits = int(first["hit"].sum())
     if "falls" in summary:
         lines.append(f"  falls (got up on their pose): near {summary['falls']['near']}, far {summary['falls']['far']}")
+    for side, plan in summary.get("plan", {}).items():
+        rates = [f"{plan[key]:.2f}" if plan[key] is not None else "-" for key in ("forecast_hit_rate", "forecast_in_rate")]
+        lines.append(f"  {side} planned {plan['planned_balls']} balls ({plan['branches']} replays each): forecast hit {rates[0]}, in {rates[1]}")
     lines.append(f"  rendered court {summary['rendered_court']}: {len(first)} balls, {hits} hit, {int(first['bounce_in'].sum())} in")
     lines.append(f"  wrote {out}/ in {summary['wall_s']} s")
     return "\n".join(lines)

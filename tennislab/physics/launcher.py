@@ -84,6 +84,15 @@ class Launch:
                       bounce_time=self.bounce_time[rows], interval=self.interval[rows], acceptance=self.acceptance)
 
     @staticmethod
+    def in_flight(pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, flight: BallFlight, horizon_s: float = 5.0) -> "Launch":
+        """Balls already flying (a rally's returns, handed to their receiver) as launches from
+        where they are now: their first bounce found by `flight` (NaN where none within
+        `horizon_s`), no wait before them."""
+        shot = forecast_shot(pos, vel, spin, flight, target_side=-1, horizon_s=horizon_s, chunk_s=0.1)
+        return Launch(pos=np.array(pos, dtype=float), vel=np.array(vel, dtype=float), spin=np.array(spin, dtype=float),
+                      bounce_pos=shot.bounce_pos, bounce_time=shot.bounce_time, interval=np.zeros(len(pos)), acceptance=1.0)
+
+    @staticmethod
     def concatenate(parts: list["Launch"]) -> "Launch":
         """The balls of `parts` in order (the first part's acceptance)."""
         rows = {f.name: np.concatenate([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(Launch) if f.name != "acceptance"}

@@ -97,3 +97,50 @@ def test_eval_reports_what_the_planner_forecast(tiny_checkpoint, tmp_path):
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["plan"]["branches"] == 3 and metrics["plan"]["planned_balls"] == 2
     assert metrics["sessions"]["balls"] == 2
+
+
+
+def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch):
+    """Both receivers of a rally plan: the shipped players (the untrained one returns nothing to
+    hand on), both aims on. Planned without noise the rally plays as it does unplanned, and every
+    replay starts from its receiver's state in its own frame (the far player's ball turned half a
+    turn, its gaze on the ball it has just returned) and plays on as the rally did."""
+    from tennislab.control.policy import Controller, shipped_policy
+    from tennislab.control.rally import Rally, RallyConfig
+
+    near, far = (Controller.load(shipped_policy(style)).with_constraints(True, True) for style in ("rh1", "lh2"))
+    cfg = RallyConfig(rallies=4, points=1, max_seconds=4.5)
+    alone = Rally(near, far, cfg).play(progress=False)
+    rally = Rally(near, far, dataclasses.replace(cfg, plan=PlanConfig(branches=2, latent_noise=0.0, correction_noise=0.0, turn_noise=0.0)))
+    calls, seen = [], {}
+    real_plan, real_act, real_branches = SwingPlanner.plan, SwingPlanner.act, plan_module.play_branches
+
+    def spy_plan(planner, envs, launches):
+        if len(envs):
+            calls.append([rally.planners.index(planner), envs.copy(), rally.frame - 1])  # the step that handed the balls on
+        real_plan(planner, envs, launches)
+
+    def spy_branches(*args, **kwargs):
+        calls[-1].append(real_branches(*args, **kwargs))
+        return calls[-1][-1]
+
+    def spy_act(planner, obs):
+        seen[rally.planners.index(planner), rally.frame] = obs.clone()
+        return real_act(planner, obs)
+
+    monkeypatch.setattr(SwingPlanner, "plan", spy_plan)
+    monkeypatch.setattr(SwingPlanner, "act", spy_act)
+    monkeypatch.setattr(plan_module, "play_branches", spy_branches)
+    planned = rally.play(progress=False)
+    for column in ("hit", "hit_frame", "launch_frame", "hitter", "bounce_in"):
+        assert np.array_equal(alone[column], planned[column]), column
+    assert {player for player, *_ in calls} == {0, 1}, "the near player planned the feeds, the far one a return"
+    for player, envs, start, result in calls:
+        for j, court in enumerate(envs):
+            branch = result.obs[2 * j]
+            assert torch.equal(branch[0], seen[player, start][court]), "the replay starts from the receiver's observation"
+            last = int(result.hit_step[2 * j]) if result.hit[2 * j] else len(branch) - 1
+            steps = [t for t in range(1, last + 1) if (player, start + t) in seen]
+            assert len(steps) >= 10
+            played = torch.stack([seen[player, start + t][court] for t in steps])
+            assert torch.allclose(branch[steps], played, atol=1e-3), f"player {player}'s replay on court {court} plays on as the rally did"

@@ -82,6 +82,21 @@ def test_a_return_is_handed_to_the_other_player_with_a_target_in_the_hitters_opp
     assert rally.balls.shots["session"][0] == rally.balls.pending["session"][0] >= 0, "in the same rally"
     assert rally.balls.shots["target"][0, 1] < 0, "the far player aims at the near half"
     assert rally.target_own[1, 0, 1] > 0, "which, in its own frame, is the half in front of it"
+    assert np.allclose(rally.forecast.positions[0, 0], rally.balls.pos[0]), "the receiver's forecast starts where the return is"
+
+
+def test_the_forecast_a_receiver_sees_starts_where_its_ball_is(tiny_checkpoint):
+    """The observation's forecast, as in training (`TennisEnv.observe`): its first frame is the
+    ball now, from the step that fed it on (it was a frame ahead when the feed was advanced)."""
+    c = Controller.load(tiny_checkpoint)
+    rally = Rally(c, c, RallyConfig(rallies=2, max_seconds=3.0))
+    checked = 0
+    for _ in range(40):
+        rally.step()
+        coming = rally.balls.state == INCOMING
+        assert np.allclose(rally.forecast.positions[coming, 0], rally.balls.pos[coming], atol=1e-6)
+        checked += int(coming.sum())
+    assert checked >= 20
 
 
 def test_the_busiest_court_is_the_one_with_the_most_hits_then_shots():
