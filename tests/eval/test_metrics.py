@@ -103,6 +103,7 @@ def test_rally_lengths_stop_at_the_first_failure_in_time_order():
     assert m["longest_rally"] == 2 and m["unfinished"] == 1
     # Rally 0 ends with player 1 missing (shot 3), rally 1 with player 0 hitting out, rally 3 with player 0 out.
     assert m["ended_by"] == {"0": {"missed": 0, "out": 2}, "1": {"missed": 1, "out": 0}}
+    assert m["received"] == {"0": {"balls": 9, "hit": 9, "in": 7}, "1": {"balls": 6, "hit": 5, "in": 5}}, "every shot, rally ends or not"
     json.dumps(m, allow_nan=False)
 
 

@@ -5,7 +5,7 @@ import pytest
 
 from tennislab.court.geometry import SERVICE_LINE_Y
 from tennislab.physics.forecast import forecast_shot
-from tennislab.physics.launcher import LAUNCHERS, LaunchConfig, draw_candidates, sample_launches, screen
+from tennislab.physics.launcher import LAUNCHERS, Launch, LaunchConfig, draw_candidates, sample_launches, screen
 from tennislab.physics.world import BOUNCE, BallFlight
 
 CFG = LaunchConfig()
@@ -79,3 +79,17 @@ def test_the_rally_launcher_sends_the_slow_backspin_and_short_balls_rallies_hand
     assert ((balls.bounce_pos[:, 1] >= -11.885) & (balls.bounce_pos[:, 1] <= -4.0)).all()
     assert (balls.bounce_pos[:, 1] > -SERVICE_LINE_Y).sum() >= 4, "some land short of the service line"
     assert LAUNCHERS["paper"] == LaunchConfig()
+
+
+def test_a_ball_in_flight_as_a_launch_bounces_where_the_launcher_found_it_would(launch):
+    """`Launch.in_flight` (a rally's returns handed on as launches): its bounce, found from where
+    the ball is, is the launcher's own, later for a ball caught a moment into its flight."""
+    flight = BallFlight()  # the launcher's
+    again = Launch.in_flight(launch.pos, launch.vel, launch.spin, flight)
+    assert np.allclose(again.bounce_pos, launch.bounce_pos, atol=2e-3) and np.allclose(again.bounce_time, launch.bounce_time, atol=1e-3)
+    pos, vel, spin, _ = flight.step(launch.pos, launch.vel, launch.spin, 0.1)
+    later = Launch.in_flight(pos, vel, spin, flight)
+    assert np.allclose(later.bounce_time, launch.bounce_time - 0.1, atol=1e-3)
+    assert (later.interval == 0).all()
+    up = Launch.in_flight(np.array([[0.0, -10.0, 1.0]]), np.array([[0.0, 0.0, 40.0]]), np.zeros((1, 3)), flight, horizon_s=1.0)
+    assert np.isnan(up.bounce_pos).all() and np.isnan(up.bounce_time).all(), "no bounce within the horizon"
