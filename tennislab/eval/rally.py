@@ -2,14 +2,16 @@
 
 With no arguments it plays rallies between the shipped right-handed one-handed (near) and
 left-handed two-handed (far) players on a hard court, 8 courts at once with 4 rallies each (the
-ball machine feeds each rally's first ball to the near player), renders the rallies of the court
-with the most hits from the broadcast camera to out/rally/rally.mp4 and prints the rally summary
-(lengths, who missed, how).
+ball machine feeds each rally's first ball to the near player), each player with both aims and
+the swing planner, renders the rallies of the court with the most hits from the broadcast camera
+to out/rally/rally.mp4 and prints the rally summary (lengths, who missed, how, what the planners
+forecast).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import sys
 import time
 from pathlib import Path
 from typing import Literal, Optional
@@ -65,9 +67,11 @@ class RallyArgs:
     reach_ball: Optional[bool] = True
     """both players move the racket head onto a ball they would just miss (beyond the paper:
     `tennislab.control.reach.reach_balls`; on by default); None, each as its controller was trained"""
-    plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
-    """play-time swing planning (beyond the paper, `tennislab.control.plan`; kinematic world only):
-    `--plan.branches K` has each receiver replay the ball handed to it K times and play the best"""
+    plan: PlanConfig = dataclasses.field(default_factory=lambda: PlanConfig(branches=8))
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`; kinematic world only,
+    the physics world plays unplanned): each receiver replays the ball handed to it
+    `--plan.branches` times (8 by default; 0 plays the policies alone, about 5 times faster)
+    and plays the best. On the default rallies it took the mean rally length from 0.5 to 1.1"""
 
 
 def _controller(name: str) -> Controller:
@@ -86,9 +90,13 @@ def run(args: RallyArgs) -> dict:
     torch.set_num_threads(args.torch_threads)
     started = time.perf_counter()
     near, far = (_controller(name).with_constraints(args.aim_face, args.reach_ball) for name in (args.near, args.far))
+    plan = args.plan
+    if plan.on and args.world != "kinematic":
+        print("swing planning replays the kinematic world: the physics rallies play unplanned", file=sys.stderr)
+        plan = dataclasses.replace(plan, branches=0)
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,
-                                         fall_distance_m=args.fall_distance_m, plan=args.plan))
+                                         fall_distance_m=args.fall_distance_m, plan=plan))
     shots = rally.play()
     court = busiest_court(shots, args.courts, args.points)
     record = rally.record(court, shots)
@@ -97,7 +105,7 @@ def run(args: RallyArgs) -> dict:
                "reach_ball": {"near": near.task.character.constraints.reach_ball, "far": far.task.character.constraints.reach_ball},
                "rallies": summarize_rallies(shots)}
     if rally.planners:
-        summary["plan"] = {side: p.tally.summary(args.plan) for side, p in zip(("near", "far"), rally.planners)}
+        summary["plan"] = {side: p.tally.summary(plan) for side, p in zip(("near", "far"), rally.planners)}
     if rally.bodies:
         summary["falls"] = {"near": rally.bodies[0].falls, "far": rally.bodies[1].falls}
     args.out.mkdir(parents=True, exist_ok=True)

@@ -88,6 +88,10 @@ def test_plan_settings_are_checked(tiny, tmp_path):
     with pytest.raises(UserError, match="kinematic"):
         SwingPlanner(tiny, dataclasses.replace(protocol_task(tiny, 1, 1, 0), world="physics"), PlanConfig(branches=4))
     assert main(["eval", "x.pt", "--world", "physics", "--plan.branches", "4", "--out", str(tmp_path / "o")]) == 2
+    from tennislab.control.rally import RallyConfig
+
+    with pytest.raises(UserError, match="kinematic"):
+        RallyConfig(world="physics", plan=PlanConfig(branches=4))
 
 
 def test_eval_reports_what_the_planner_forecast(tiny_checkpoint, tmp_path):

@@ -39,6 +39,10 @@ def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
     assert "rallies" in capsys.readouterr().out
     for name in ("rally.mp4", "rally.npz", "shots.npz", "summary.json", "report.md", "config.json"):
         assert (out / name).is_file(), name
+    import json
+
+    plan = json.loads((out / "summary.json").read_text())["plan"]
+    assert plan["near"]["branches"] == 8 and plan["near"]["planned_balls"] == 4, "the main job plans every feed (2 courts, 2 points)"
     assert main(["rally", "--near", "nobody"]) == 2
 
 
@@ -52,7 +56,9 @@ def test_a_physics_rally_counts_its_falls_in_the_summary(tiny_checkpoint, tmp_pa
     summary = json.loads((out / "summary.json").read_text())
     assert summary["world"] == "physics" and set(summary["falls"]) == {"near", "far"}
     assert all(isinstance(n, int) and n >= 0 for n in summary["falls"].values())
-    assert "falls" in capsys.readouterr().out
+    printed = capsys.readouterr()
+    assert "falls" in printed.out
+    assert "play unplanned" in printed.err and "plan" not in summary, "the planner replays the kinematic world only"
     assert main(args[:-2] + ["--fall-distance-m", "0", "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
 
