@@ -168,7 +168,7 @@ class PlayState:
     condition: torch.Tensor  # (L, 288) the MVAE's normalised condition then: its last decoded frame, before corrections and constraints
     root: torch.Tensor      # (L, 3) and the root its rollout integrates from
     aims: np.ndarray        # (L, 2, 3) the face aim's turn and the racket reach's shift then (their searches start there)
-    gaze: np.ndarray        # (L, 3) what the eyes followed in that step (NaN: nothing), e.g. the ball a rally's return was hit from
+    gaze: np.ndarray        # (L, 3) what the eyes followed in that step (NaN: nothing): the last ball still in play, in a rally the one just returned
 
     @staticmethod
     def of(character: KinematicCharacter, observation: torch.Tensor, aims: np.ndarray, gaze: np.ndarray) -> "PlayState":
@@ -180,13 +180,19 @@ class PlayState:
                          np.array(aims, dtype=float), np.array(gaze, dtype=float))
 
     def take(self, rows: np.ndarray) -> "PlayState":
-        return PlayState(**{f.name: getattr(self, f.name)[torch.as_tensor(rows) if isinstance(getattr(self, f.name), torch.Tensor) else rows]
-                            for f in dataclasses.fields(self)})
+        return PlayState(**{f.name: _rows(getattr(self, f.name), rows) for f in dataclasses.fields(self)})
 
     @staticmethod
     def concatenate(parts: list["PlayState"]) -> "PlayState":
-        join = lambda values: torch.cat(values) if isinstance(values[0], torch.Tensor) else np.concatenate(values)
-        return PlayState(**{f.name: join([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(PlayState)})
+        return PlayState(**{f.name: _join([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(PlayState)})
+
+
+def _rows(values: torch.Tensor | np.ndarray, rows: np.ndarray) -> torch.Tensor | np.ndarray:
+    return values[torch.as_tensor(rows)] if isinstance(values, torch.Tensor) else values[rows]
+
+
+def _join(parts: list) -> torch.Tensor | np.ndarray:
+    return torch.cat(parts) if isinstance(parts[0], torch.Tensor) else np.concatenate(parts)
 
 
 @dataclasses.dataclass
