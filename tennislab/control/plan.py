@@ -11,7 +11,7 @@ ranks them (`Branches.score`: by default where the return goes), and the best of
 the policy's actions until that ball is met or gone.
 
 The replays start where play was before the launch (`search.PlayState`: the observation, the
-MVAE rollout's state and the aims') and see the ball from its launch; the player learns of a
+MVAE rollout's state, the aims' and what the eyes followed) and see the ball from its launch; the player learns of a
 launch only after the step that made it, so the offsets start a step into each replay
 (`offset_from=1`) as they do in play. The replay is not the play itself (its frame is rebuilt
 from the pose features, to float error), so a planned outcome is a forecast: the planner counts

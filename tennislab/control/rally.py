@@ -206,8 +206,7 @@ class Rally:
         """(R, 2, 3) the face aim's turn and the racket reach's shift `player` plays with now, in
         its own frame (zero on the courts where it does not receive)."""
         mine = (self.receiver == player)[:, None, None]
-        shift = self.ball_shift * (HALF_TURN if player == 1 else 1.0)
-        return np.where(mine, np.stack([self.face_turn, shift], 1), 0.0)
+        return np.where(mine, np.stack([self.face_turn, to_player(self.ball_shift, 1 if player == 1 else -1)], 1), 0.0)
 
     def _plan(self, states: list[PlayState]) -> None:
         """Each planner drops the offsets of the balls it no longer receives and plans those just
@@ -222,9 +221,7 @@ class Rally:
                 continue
             side = -1 if i == 0 else 1
             ball = Launch.in_flight(*(to_player(a[courts], side) for a in (self.balls.pos, self.balls.vel, self.balls.spin)), self.flight)
-            bounce = ball.bounce_pos[:, :2]
-            keep = np.isfinite(bounce[:, 0]) & in_singles(np.nan_to_num(bounce), -1)
-            rows = np.flatnonzero(keep)
+            rows = np.flatnonzero(in_singles(np.nan_to_num(ball.bounce_pos[:, :2], nan=np.inf), -1))  # no bounce: NaN, never in
             planner.plan(courts[rows], Launches(state.take(courts[rows]), ball.take(rows), self.target_own[i, courts[rows]],
                                                 self.topspin[i, courts[rows]]))
 
@@ -247,7 +244,7 @@ class Rally:
             swept = []
             for i, (player, before) in enumerate(zip(self.players, befores)):
                 mine = (self.receiver == i)[:, None]
-                own_shift = shift * (HALF_TURN if i == 1 else 1.0)  # court frame -> the far player's own
+                own_shift = to_player(shift, 1 if i == 1 else -1)  # court frame -> the player's own
                 after = player.turn_stepped_racket(torch.as_tensor(np.where(mine & aiming[:, None], turn, 0.0), dtype=torch.float32),
                                                    torch.as_tensor(np.where(mine & reaching[:, None], own_shift, 0.0), dtype=torch.float32))
                 centre, quat = self.bodies[i].trial_rackets(after, near[i], leads[i]) if self.bodies else (after.racket_centre, after.racket_quat)
