@@ -8,7 +8,9 @@ instead try its swing before it plays it, in the spirit of sampling-based charac
 times from the state it was launched in (`search.play_branches`: branch 0 as the policy plays,
 every other with one held offset of the action mean), the replays are ranked as `control refine`
 ranks them (`Branches.score`: by default where the return goes), and the best offset is added to
-the policy's actions until that ball is met or gone.
+the policy's actions until that ball is met or gone. With `rounds` above 1 the search goes on
+around its best offset (the cross-entropy method's narrowing, with one elite): each later round
+replays K offsets drawn about the best so far, with the noise narrowed, and keeps what beats it.
 
 The replays start where play was before the launch (`search.PlayState`: the observation, the
 MVAE rollout's state, the aims' and what the eyes followed) and see the ball from its launch; the player learns of a
@@ -42,6 +44,11 @@ class PlanConfig:
     """std of a replay's offset of the three swing-arm corrections, in radians"""
     turn_noise: float = 0.2
     """std of the racket-turn offset (policies with racket-turn actions), applied near the hitting point only"""
+    rounds: int = 1
+    """rounds of replays a ball (cross-entropy style): each round after the first replays
+    `branches` offsets drawn around the best so far (its branch 0), with the noise narrowed"""
+    narrowing: float = 0.5
+    """each later round's noise as a fraction of the round's before"""
     score: ScoreKind = "aim"
     """how the replays rank (`search.Branches.score`): aim by in/out, distance to the target and
     spin; hit by eq. 9's bounce reward"""
@@ -52,6 +59,8 @@ class PlanConfig:
             raise UserError(f"plan branches must be 0 (off) or at least 2, got {self.branches}")
         if min(self.latent_noise, self.correction_noise, self.turn_noise) < 0:
             raise UserError("plan noise levels must be zero or more")
+        if self.rounds < 1 or not 0.0 < self.narrowing <= 1.0:
+            raise UserError(f"plan rounds must be 1 or more and narrowing in (0, 1], got {self.rounds} and {self.narrowing}")
 
     @property
     def on(self) -> bool:
@@ -68,7 +77,7 @@ class PlanTally:
 
     def summary(self, cfg: PlanConfig) -> dict:
         rate = (lambda count: count / self.planned) if self.planned else (lambda count: None)
-        return {"branches": cfg.branches, "score": cfg.score, "planned_balls": self.planned,
+        return {"branches": cfg.branches, "rounds": cfg.rounds, "score": cfg.score, "planned_balls": self.planned,
                 "forecast_hit_rate": rate(self.forecast_hits), "forecast_in_rate": rate(self.forecast_in)}
 
 
@@ -96,15 +105,24 @@ class SwingPlanner:
         """Choose the held offsets of `envs` (E,), which have just been sent `launches` (E balls)."""
         if not len(envs):
             return
-        k = self.cfg.branches
-        result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches, k, self.std, self.generator,
-                               windowed=self.windowed, window=TURN_WINDOW, offset_from=1)
-        best = result.score(self.cfg.score).reshape(len(envs), k).argmax(1)  # ties go to the lower branch: the policy first
-        chosen = np.arange(len(envs)) * k + best
-        self.held[torch.as_tensor(envs)] = result.offsets[torch.as_tensor(chosen)]
-        self.tally.planned += len(envs)
-        self.tally.forecast_hits += int(result.hit[chosen].sum())
-        self.tally.forecast_in += int(result.landed_in[chosen].sum())
+        g, k = len(envs), self.cfg.branches
+        best, best_score = torch.zeros(g, self.held.shape[1]), np.full(g, -np.inf)
+        best_hit, best_in = np.zeros(g, bool), np.zeros(g, bool)
+        for round_ in range(self.cfg.rounds):
+            result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches, k,
+                                   self.std * self.cfg.narrowing ** round_, self.generator, windowed=self.windowed,
+                                   window=TURN_WINDOW, offset_from=1, centre=best.clone() if round_ else None)
+            score = result.score(self.cfg.score).reshape(g, k)
+            top = score.argmax(1)  # ties go to the lower branch: the policy first, then the best so far
+            chosen = np.arange(g) * k + top
+            better = score[np.arange(g), top] > best_score
+            best[torch.as_tensor(better)] = result.offsets[torch.as_tensor(chosen[better])]
+            best_score = np.where(better, score[np.arange(g), top], best_score)
+            best_hit, best_in = np.where(better, result.hit[chosen], best_hit), np.where(better, result.landed_in[chosen], best_in)
+        self.held[torch.as_tensor(envs)] = best
+        self.tally.planned += g
+        self.tally.forecast_hits += int(best_hit.sum())
+        self.tally.forecast_in += int(best_in.sum())
 
     def release(self, done: np.ndarray) -> None:
         """Drop the offsets of the players whose ball is no longer coming (met, missed or gone)."""

@@ -289,11 +289,13 @@ class Branches:
 
 def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, launches: Launches, branches: int,
                   offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False,
-                  windowed: Optional[torch.Tensor] = None, window: tuple[int, int] = (0, 0), offset_from: int = 0) -> Branches:
-    """Replay each launch `branches` times from its state with action offsets (branch 0: none),
-    until every ball has passed its hitting point `extra_frames` ago. An offset is held over the
-    whole approach from step `offset_from` on, except on the actions `windowed` (A,) bool: those
-    only from window[0] steps before the ball's hitting point to window[1] after it."""
+                  windowed: Optional[torch.Tensor] = None, window: tuple[int, int] = (0, 0), offset_from: int = 0,
+                  centre: Optional[torch.Tensor] = None) -> Branches:
+    """Replay each launch `branches` times from its state with action offsets (branch 0: none,
+    or the launch's `centre` (G, A), around which the others are drawn), until every ball has
+    passed its hitting point `extra_frames` ago. An offset is held over the whole approach from
+    step `offset_from` on, except on the actions `windowed` (A,) bool: those only from window[0]
+    steps before the ball's hitting point to window[1] after it."""
     g, k = len(launches), branches
     n = g * k
     schedule = BallSchedule(frame=np.column_stack([np.ones(n, int), np.full(n, NEVER)]),
@@ -310,6 +312,8 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     steps = min(frames, 1 + int(env.hit_frame[:g].max()) + extra_frames)
     offsets = torch.randn(n, offset_std.numel(), generator=generator) * offset_std
     offsets[::k] = 0.0
+    if centre is not None:
+        offsets += centre.repeat_interleave(k, 0)
     windowed = torch.zeros(offset_std.numel(), dtype=torch.bool) if windowed is None else windowed
     hitting_step = np.repeat(env.hit_frame[:g], k)  # after the launch, which ends step 0
     actor.eval()

@@ -118,25 +118,6 @@ def test_restoring_the_contact_aim_brings_the_replayed_racket_to_the_clips():
     assert torch.allclose(racket, restored.racket)
 
 
-def test_physics_dagger_rounds_label_the_simulated_bodys_states(tmp_path):
-    """A physics round plays the demonstrations with the low-level tracker in MuJoCo: the clone then
-    sees simulated poses, whose every joint rotation varies (the kinematic data holds some still)."""
-    from tests.conftest import RH2_VAE
-
-    from tennislab.control.policy import Controller
-    from tennislab.embedding.features import ROT6D
-
-    out = tmp_path / "bc"
-    summary = run(PretrainArgs(out=out, style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=60, fit_iterations=2,
-                               epochs=1, dagger_rounds=0, physics_dagger_rounds=1, dagger_epochs=1, launch_pool=512,
-                               progress_bar=False))
-    last = summary["clone"][-1]
-    assert last["world"] == "physics" and last["round"] == 1
-    assert 0.0 <= summary["demonstrations"]["cloned_policy_physics_hit_rate"] <= 1.0
-    std = Controller.load(out / "latest.pt").actor.obs_normalizer._std[0, ROT6D]
-    assert (std > 1e-4).all(), "every rotation feature of the simulated body moves"
-
-
 def test_physics_dagger_rounds_need_a_tracker(tmp_path):
     import pytest
 
@@ -161,8 +142,13 @@ def test_balls_met_in_physics_are_hit_by_the_simulated_expert(tmp_path):
     assert summary["clone"][0]["rows"] == demos["frames"], "the first cloning learns from the physics play alone"
 
 
-def test_each_world_meets_its_own_racket(tmp_path):
+def test_each_world_meets_its_own_racket_and_physics_rounds_label_the_simulated_bodys_states(tmp_path):
+    """A physics round plays the demonstrations with the low-level tracker in MuJoCo: the clone then
+    sees simulated poses, whose every joint rotation varies (the kinematic data holds some still)."""
     from tests.conftest import RH2_VAE
+
+    from tennislab.control.policy import Controller
+    from tennislab.embedding.features import ROT6D
 
     summary = run(PretrainArgs(out=tmp_path / "bc", style="rh2", embedding=RH2_VAE, minutes=0.6, episode_frames=60, fit_iterations=2,
                                epochs=1, dagger_rounds=1, physics_dagger_rounds=1, dagger_epochs=1, launch_pool=512, meet_in="each",
@@ -171,6 +157,9 @@ def test_each_world_meets_its_own_racket(tmp_path):
     assert demos["expert_hit_rate"] >= 0.8 and demos["expert_physics_hit_rate"] >= 0.8, demos
     assert summary["clone"][0]["rows"] == 2 * demos["frames"], "the first cloning learns from both worlds' plays"
     assert [c["world"] for c in summary["clone"][1:]] == ["kinematic", "physics"]
+    assert 0.0 <= summary["demonstrations"]["cloned_policy_physics_hit_rate"] <= 1.0
+    std = Controller.load(tmp_path / "bc" / "latest.pt").actor.obs_normalizer._std[0, ROT6D]
+    assert (std > 1e-4).all(), "every rotation feature of the simulated body moves"
 
 
 def test_demonstrations_from_a_dataset_are_cut_before_their_first_invalid_frame(tmp_path):

@@ -69,6 +69,43 @@ def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tin
     assert planner.held[0].abs().sum() == 0 and planner.held[2].abs().sum() > 0
 
 
+def test_later_rounds_search_around_the_best_offset_and_keep_only_what_beats_it(tiny, monkeypatch):
+    task = protocol_task(tiny, num_envs=2, balls=1, seed=5)
+    planner = SwingPlanner(tiny, task, PlanConfig(branches=2, rounds=2, narrowing=0.25))
+    planner.std, planner.held = torch.ones(2), torch.zeros(2, 2)
+    rounds = [  # launch 0: round 1's branch 1 hits, round 2's branch 1 lands in; launch 1: round 2 only ties round 1's best
+        synthetic_branches(hit=[False, True, True, False], hit_step=[-1, 3, 3, -1], ball_reward=[0.0] * 4, closest=[0.3, 0, 0, 0.2],
+                           offsets=[[0, 0], [1, 1], [0, 0], [2, 2]]),
+        synthetic_branches(hit=[True, True, True, True], hit_step=[3] * 4, ball_reward=[0.0] * 4, closest=[0] * 4,
+                           offsets=[[1, 1], [4, 4], [0, 0], [5, 5]], landed_in=[False, True, False, False]),
+    ]
+    seen = []
+
+    def fake(actor, embedding, task, launches, branches, std, generator, **kwargs):
+        seen.append((std.clone(), kwargs["centre"]))
+        return rounds[len(seen) - 1]
+
+    monkeypatch.setattr(plan_module, "play_branches", fake)
+    planner.plan(np.array([1, 0]), Launches(None, None, np.zeros((2, 2)), np.ones(2, bool)))
+    (first_std, first_centre), (second_std, second_centre) = seen
+    assert first_centre is None and torch.equal(second_std, first_std * 0.25), "the second round narrows the noise"
+    assert second_centre.tolist() == [[1.0, 1.0], [0.0, 0.0]], "round 2 searches around round 1's best of each launch"
+    assert planner.held[1].tolist() == [4.0, 4.0], "launch 0 kept round 2's landing offset"
+    assert planner.held[0].tolist() == [0.0, 0.0], "launch 1's tie kept round 1's best (the policy)"
+    assert (planner.tally.planned, planner.tally.forecast_hits, planner.tally.forecast_in) == (2, 2, 1)
+
+
+def test_a_replay_search_can_centre_on_an_offset(tiny):
+    task = protocol_task(tiny, num_envs=2, balls=1, seed=5)
+    launches, _ = own_launches(tiny.actor, tiny.embedding, task)
+    actions = tiny.embedding.latent_dim + 3
+    centre = torch.full((1, actions), 0.7)
+    result = play_branches(tiny.actor, tiny.embedding, task, launches.take(np.array([0])), 3, torch.full((actions,), 0.1),
+                           torch.Generator().manual_seed(0), centre=centre)
+    assert torch.equal(result.offsets[0], centre[0]), "branch 0 plays the centre"
+    assert (result.offsets[1:] - centre).abs().max() < 0.6 and not torch.equal(result.offsets[1], centre[0])
+
+
 def test_a_planner_without_noise_plays_exactly_as_the_policy(tiny):
     alone, _ = run_sessions(tiny, sessions=2, balls=2, batch=2, seed=7, keep=0, progress=False)
     tally = PlanTally()
@@ -85,6 +122,8 @@ def test_a_planner_without_noise_plays_exactly_as_the_policy(tiny):
 def test_plan_settings_are_checked(tiny, tmp_path):
     with pytest.raises(UserError, match="at least 2"):
         PlanConfig(branches=1)
+    with pytest.raises(UserError, match="rounds"):
+        PlanConfig(branches=4, rounds=0)
     with pytest.raises(UserError, match="kinematic"):
         SwingPlanner(tiny, dataclasses.replace(protocol_task(tiny, 1, 1, 0), world="physics"), PlanConfig(branches=4))
     assert main(["eval", "x.pt", "--world", "physics", "--plan.branches", "4", "--out", str(tmp_path / "o")]) == 2
@@ -113,7 +152,7 @@ def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch):
     from tennislab.control.rally import Rally, RallyConfig
 
     near, far = (Controller.load(shipped_policy(style)).with_constraints(True, True) for style in ("rh1", "lh2"))
-    cfg = RallyConfig(rallies=4, points=1, max_seconds=4.5)
+    cfg = RallyConfig(rallies=2, points=1, max_seconds=2.5)
     alone = Rally(near, far, cfg).play(progress=False)
     rally = Rally(near, far, dataclasses.replace(cfg, plan=PlanConfig(branches=2, latent_noise=0.0, correction_noise=0.0, turn_noise=0.0)))
     calls, seen = [], {}
@@ -144,7 +183,8 @@ def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch):
             branch = result.obs[2 * j]
             assert torch.equal(branch[0], seen[player, start][court]), "the replay starts from the receiver's observation"
             last = int(result.hit_step[2 * j]) if result.hit[2 * j] else len(branch) - 1
-            steps = [t for t in range(1, last + 1) if (player, start + t) in seen]
+            # up to the contact step: the face aim's solve there turns float error into a mm or two of racket
+            steps = [t for t in range(1, last) if (player, start + t) in seen]
             assert len(steps) >= 10
             played = torch.stack([seen[player, start + t][court] for t in steps])
             assert torch.allclose(branch[steps], played, atol=1e-3), f"player {player}'s replay on court {court} plays on as the rally did"

@@ -6,6 +6,7 @@ from tennislab.control.balls import INCOMING
 from tennislab.control.policy import Controller
 from tennislab.control.rally import Rally, RallyConfig, to_court, to_player
 from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_geodesic, quat_multiply
+from tennislab.eval.rally import RallyArgs
 
 
 def test_player_frames_are_a_half_turn_and_their_own_inverse():
@@ -34,7 +35,7 @@ def test_rallies_run_and_record_both_players(tiny_checkpoint):
 def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
     out = tmp_path / "rally"
     code = main(["rally", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--courts", "2", "--points", "2", "--max-seconds", "4",
-                 "--out", str(out), "--width", "160", "--height", "90"])
+                 "--plan.branches", "2", "--out", str(out), "--width", "160", "--height", "90"])
     assert code == 0
     assert "rallies" in capsys.readouterr().out
     for name in ("rally.mp4", "rally.npz", "shots.npz", "summary.json", "report.md", "config.json"):
@@ -42,7 +43,8 @@ def test_rally_command_writes_its_outputs(tiny_checkpoint, tmp_path, capsys):
     import json
 
     plan = json.loads((out / "summary.json").read_text())["plan"]
-    assert plan["near"]["branches"] == 8 and plan["near"]["planned_balls"] == 4, "the main job plans every feed (2 courts, 2 points)"
+    assert plan["near"]["branches"] == 2 and plan["near"]["planned_balls"] == 4, "every feed is planned (2 courts, 2 points)"
+    assert RallyArgs().plan.branches == 8, "the main job plans with 8 replays a ball"
     assert main(["rally", "--near", "nobody"]) == 2
 
 

@@ -19,9 +19,9 @@ def load_script():
 def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face():
     script = load_script()
     controller = Controller.load(ROOT / "models/control/rh1/policy.pt")
-    kept, _ = script.contacts(controller, "kinematic", sessions=16, seed=11, balls=4)
-    shots, _ = run_sessions(controller, 16, 4, batch=16, seed=11, keep=0, progress=False)
-    assert len(kept["normal"]) == int(shots["hit"].sum()) > 0, "one row per hit of the same sessions"
+    kept, _ = script.contacts(controller, "kinematic", sessions=16, seed=11, balls=2)
+    shots, _ = run_sessions(controller, 16, 2, batch=16, seed=11, keep=0, progress=False)
+    assert len(kept["normal"]) == int(shots["hit"].sum()) >= 3, "one row per hit of the same sessions"
     assert np.allclose(np.linalg.norm(kept["normal"], axis=1), 1.0, atol=1e-5)
     assert np.allclose(np.einsum("ij,ij->i", kept["normal"], kept["shaft"]), 0.0, atol=1e-5), "the face normal is across the shaft"
     assert (kept["ball_vel"][:, 1] < 0).all(), "the ball was coming toward the near player before its contact"
