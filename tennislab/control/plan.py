@@ -10,7 +10,8 @@ every other with one held offset of the action mean), the replays are ranked as 
 ranks them (`Branches.score`: by default where the return goes), and the best offset is added to
 the policy's actions until that ball is met or gone. With `rounds` above 1 the search goes on
 around its best offset (the cross-entropy method's narrowing, with one elite): each later round
-replays K offsets drawn about the best so far, with the noise narrowed, and keeps what beats it.
+replays K offsets drawn about the best so far, with the noise narrowed, and keeps what beats it;
+by default only for the balls none of whose replays has landed in yet.
 
 The replays start where play was before the launch (`search.PlayState`: the observation, the
 MVAE rollout's state, the aims' and what the eyes followed) and see the ball from its launch; the player learns of a
@@ -49,6 +50,9 @@ class PlanConfig:
     `branches` offsets drawn around the best so far (its branch 0), with the noise narrowed"""
     narrowing: float = 0.5
     """each later round's noise as a fraction of the round's before"""
+    replay_landed: bool = False
+    """later rounds replay the balls whose best replay already lands in too (for a nearer bounce or
+    the asked spin); by default only the others, so a round costs little where most land"""
     score: ScoreKind = "aim"
     """how the replays rank (`search.Branches.score`): aim by in/out, distance to the target and
     spin; hit by eq. 9's bounce reward"""
@@ -109,16 +113,19 @@ class SwingPlanner:
         best, best_score = torch.zeros(g, self.held.shape[1]), np.full(g, -np.inf)
         best_hit, best_in = np.zeros(g, bool), np.zeros(g, bool)
         for round_ in range(self.cfg.rounds):
-            result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches, k,
+            rows = np.flatnonzero(~best_in) if round_ and not self.cfg.replay_landed else np.arange(g)
+            if not len(rows):
+                break
+            result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches.take(rows) if round_ else launches, k,
                                    self.std * self.cfg.narrowing ** round_, self.generator, windowed=self.windowed,
-                                   window=TURN_WINDOW, offset_from=1, centre=best.clone() if round_ else None)
-            score = result.score(self.cfg.score).reshape(g, k)
+                                   window=TURN_WINDOW, offset_from=1, centre=best[torch.as_tensor(rows)] if round_ else None)
+            score = result.score(self.cfg.score).reshape(len(rows), k)
             top = score.argmax(1)  # ties go to the lower branch: the policy first, then the best so far
-            chosen = np.arange(g) * k + top
-            better = score[np.arange(g), top] > best_score
-            best[torch.as_tensor(better)] = result.offsets[torch.as_tensor(chosen[better])]
-            best_score = np.where(better, score[np.arange(g), top], best_score)
-            best_hit, best_in = np.where(better, result.hit[chosen], best_hit), np.where(better, result.landed_in[chosen], best_in)
+            chosen, top_score = np.arange(len(rows)) * k + top, score[np.arange(len(rows)), top]
+            better = top_score > best_score[rows]
+            won, chosen = rows[better], chosen[better]
+            best[torch.as_tensor(won)] = result.offsets[torch.as_tensor(chosen)]
+            best_score[won], best_hit[won], best_in[won] = top_score[better], result.hit[chosen], result.landed_in[chosen]
         self.held[torch.as_tensor(envs)] = best
         self.tally.planned += g
         self.tally.forecast_hits += int(best_hit.sum())

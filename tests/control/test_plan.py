@@ -69,30 +69,52 @@ def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tin
     assert planner.held[0].abs().sum() == 0 and planner.held[2].abs().sum() > 0
 
 
-def test_later_rounds_search_around_the_best_offset_and_keep_only_what_beats_it(tiny, monkeypatch):
-    task = protocol_task(tiny, num_envs=2, balls=1, seed=5)
+def test_later_rounds_search_around_the_best_offset_of_the_balls_not_yet_in_and_keep_only_what_beats_it(tiny, monkeypatch):
+    task = protocol_task(tiny, num_envs=3, balls=1, seed=5)
+    launches, _ = own_launches(tiny.actor, tiny.embedding, task)
     planner = SwingPlanner(tiny, task, PlanConfig(branches=2, rounds=2, narrowing=0.25))
-    planner.std, planner.held = torch.ones(2), torch.zeros(2, 2)
-    rounds = [  # launch 0: round 1's branch 1 hits, round 2's branch 1 lands in; launch 1: round 2 only ties round 1's best
-        synthetic_branches(hit=[False, True, True, False], hit_step=[-1, 3, 3, -1], ball_reward=[0.0] * 4, closest=[0.3, 0, 0, 0.2],
-                           offsets=[[0, 0], [1, 1], [0, 0], [2, 2]]),
-        synthetic_branches(hit=[True, True, True, True], hit_step=[3] * 4, ball_reward=[0.0] * 4, closest=[0] * 4,
-                           offsets=[[1, 1], [4, 4], [0, 0], [5, 5]], landed_in=[False, True, False, False]),
+    planner.std, planner.held = torch.ones(2), torch.zeros(3, 2)
+    rounds = [  # launch 0 lands in at once; launch 1 hits, then lands in; launch 2 hits, then only ties
+        synthetic_branches(hit=[True, True, True, False, True, False], hit_step=[3, 3, 3, -1, 3, -1], ball_reward=[0.0] * 6,
+                           closest=[0, 0, 0, 0.2, 0, 0.1], offsets=[[0, 0], [1, 1], [0, 0], [2, 2], [0, 0], [3, 3]],
+                           landed_in=[False, True, False, False, False, False]),
+        synthetic_branches(hit=[True] * 4, hit_step=[3] * 4, ball_reward=[0.0] * 4, closest=[0] * 4,
+                           offsets=[[0, 0], [4, 4], [0, 0], [5, 5]], landed_in=[False, True, False, False]),
     ]
     seen = []
 
     def fake(actor, embedding, task, launches, branches, std, generator, **kwargs):
-        seen.append((std.clone(), kwargs["centre"]))
+        seen.append((len(launches), std.clone(), kwargs["centre"]))
         return rounds[len(seen) - 1]
 
     monkeypatch.setattr(plan_module, "play_branches", fake)
-    planner.plan(np.array([1, 0]), Launches(None, None, np.zeros((2, 2)), np.ones(2, bool)))
-    (first_std, first_centre), (second_std, second_centre) = seen
-    assert first_centre is None and torch.equal(second_std, first_std * 0.25), "the second round narrows the noise"
-    assert second_centre.tolist() == [[1.0, 1.0], [0.0, 0.0]], "round 2 searches around round 1's best of each launch"
-    assert planner.held[1].tolist() == [4.0, 4.0], "launch 0 kept round 2's landing offset"
-    assert planner.held[0].tolist() == [0.0, 0.0], "launch 1's tie kept round 1's best (the policy)"
-    assert (planner.tally.planned, planner.tally.forecast_hits, planner.tally.forecast_in) == (2, 2, 1)
+    planner.plan(np.array([2, 0, 1]), launches.take(np.array([0, 1, 2])))
+    (first_balls, first_std, first_centre), (second_balls, second_std, second_centre) = seen
+    assert first_balls == 3 and first_centre is None
+    assert second_balls == 2, "a ball whose best replay lands in is not replayed again"
+    assert torch.equal(second_std, first_std * 0.25), "the second round narrows the noise"
+    assert second_centre.tolist() == [[0.0, 0.0], [0.0, 0.0]], "round 2 searches around round 1's best of each launch"
+    assert planner.held[2].tolist() == [1.0, 1.0], "launch 0 kept round 1's landing offset"
+    assert planner.held[0].tolist() == [4.0, 4.0], "launch 1 took round 2's landing offset"
+    assert planner.held[1].tolist() == [0.0, 0.0], "launch 2's tie kept round 1's best (the policy)"
+    assert (planner.tally.planned, planner.tally.forecast_hits, planner.tally.forecast_in) == (3, 3, 2)
+
+
+def test_later_rounds_can_replay_the_balls_already_in(tiny, monkeypatch):
+    task = protocol_task(tiny, num_envs=3, balls=1, seed=5)
+    launches, _ = own_launches(tiny.actor, tiny.embedding, task)
+    planner = SwingPlanner(tiny, task, PlanConfig(branches=2, rounds=3, replay_landed=True))
+    planner.held = torch.zeros(3, 2)
+    balls = []
+
+    def all_in(actor, embedding, task, launches, branches, std, generator, **kwargs):
+        balls.append(len(launches))
+        n = 2 * len(launches)
+        return synthetic_branches(hit=[True] * n, hit_step=[3] * n, ball_reward=[0.0] * n, closest=[0] * n, landed_in=[True] * n)
+
+    monkeypatch.setattr(plan_module, "play_branches", all_in)
+    planner.plan(np.arange(3), launches.take(np.arange(3)))
+    assert balls == [3, 3, 3]
 
 
 def test_a_replay_search_can_centre_on_an_offset(tiny):
