@@ -105,8 +105,8 @@ class RefineArgs:
     the head moved onto a ball it would just miss); unset, as it was trained"""
     launcher: Optional[LauncherName] = None
     """the balls the policy plays and is searched on (`physics.launcher.LAUNCHERS`): the paper's,
-    or rally-like ones (slower, half of them backspin, some short) for a player that is to return
-    the returns of rallies; unset, those it was trained on. The refined policy's task carries
+    rally-like ones (slower, half of them backspin, some short) for a player that is to return
+    the returns of rallies, or the main job's slices (backspin only); unset, those it was trained on. The refined policy's task carries
     them; its evaluation (`eval`) is still the paper's"""
     score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""

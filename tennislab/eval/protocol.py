@@ -65,7 +65,8 @@ class EvalArgs:
     `tennislab.control.reach.reach_balls`); unset, as the controller was trained"""
     launcher: LauncherName = "paper"
     """paper: the protocol's balls; rally: the rally-like ones of `physics.launcher.RALLY_LAUNCH`
-    (slower, half of them backspin, some short: what a rally hands a player)"""
+    (slower, half of them backspin, some short: what a rally hands a player); slice: backspin only,
+    `SLICE_LAUNCH`, what the main job's near player hands the far one"""
     plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
     """play-time swing planning (beyond the paper, `tennislab.control.plan`): `--plan.branches K`
     replays each ball's approach K times and plays the best; kinematic world only; off by default,

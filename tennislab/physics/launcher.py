@@ -60,10 +60,15 @@ with 20-60 rev/s of backspin, and bounced from near the net to the baseline, whe
 launcher sends 25-35 m/s topspin balls deep; rh1, which hits 0.84 of the paper's launches, hit
 20 of 60 launches at 15-22 m/s with backspin (session 24)."""
 
-LauncherName = Literal["paper", "rally"]
-LAUNCHERS: dict[str, LaunchConfig] = {"paper": LaunchConfig(), "rally": RALLY_LAUNCH}
+SLICE_LAUNCH = dataclasses.replace(RALLY_LAUNCH, speed=(16.0, 26.0), spin_rps=(30.0, 75.0), topspin_fraction=0.0)
+"""Backspin balls only (beyond the paper): what the near player hands the far one in the planned
+main job, where rh1's returns came at 17-25 m/s (10-90 %) with 33-72 rev/s of backspin (median
+54; session 28), which `RALLY_LAUNCH` draws with topspin half the time."""
+
+LauncherName = Literal["paper", "rally", "slice"]
+LAUNCHERS: dict[str, LaunchConfig] = {"paper": LaunchConfig(), "rally": RALLY_LAUNCH, "slice": SLICE_LAUNCH}
 """the launchers a run can name (`--launcher`, a `LauncherName`): the paper's (the evaluation
-protocol's) and the rally-like one"""
+protocol's), the rally-like one and the slices of the main job's near player"""
 
 
 @dataclasses.dataclass

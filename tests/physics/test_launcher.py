@@ -81,6 +81,16 @@ def test_the_rally_launcher_sends_the_slow_backspin_and_short_balls_rallies_hand
     assert LAUNCHERS["paper"] == LaunchConfig()
 
 
+def test_the_slice_launcher_sends_backspin_only_at_the_main_jobs_speeds():
+    balls = sample_launches(32, seed=4, cfg=LAUNCHERS["slice"])
+    speed = np.linalg.norm(balls.vel, axis=1)
+    backspin = np.cross(balls.spin, balls.vel)[:, 2] > 0
+    rps = np.linalg.norm(balls.spin, axis=1) / (2 * np.pi)
+    assert backspin.all() and (rps >= 30 - 1e-9).all() and (rps <= 75 + 1e-9).all()
+    assert (speed >= 16).all() and (speed <= 26).all()
+    assert ((balls.bounce_pos[:, 1] >= -11.885) & (balls.bounce_pos[:, 1] <= -4.0)).all()
+
+
 def test_a_ball_in_flight_as_a_launch_bounces_where_the_launcher_found_it_would(launch):
     """`Launch.in_flight` (a rally's returns handed on as launches): its bounce, found from where
     the ball is, is the launcher's own, later for a ball caught a moment into its flight."""
