@@ -16,7 +16,7 @@ It also solves each contact's own face (`face.solve_turns` on the exact contact 
 environment keeps, `BallRound.contact`) and reports the turn still needed there: with the face aim
 on (`--aim-face True`), how far the racket that played was from the face the aim looks for.
 
-Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023] [--aim-face True|False] [--reach-ball True|False]
+Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023] [--launcher paper|rally|slice] [--aim-face True|False] [--reach-ball True|False]
 Prints one JSON object. About two minutes on one core for 32 kinematic sessions.
 """
 
@@ -34,6 +34,7 @@ from tennislab.control.face import return_shot, solve_turns
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import protocol_task
 from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_to_matrix
+from tennislab.physics.launcher import LAUNCHERS, LauncherName
 
 
 def _quantiles(x: np.ndarray) -> dict:
@@ -46,9 +47,10 @@ def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     return quat_apply(turn, torch.as_tensor(v, dtype=torch.float64)).numpy()
 
 
-def contacts(controller: Controller, world: str, sessions: int, seed: int, balls: int = 15) -> tuple[dict[str, np.ndarray], TennisEnv]:
+def contacts(controller: Controller, world: str, sessions: int, seed: int, balls: int = 15,
+             launcher: LauncherName = "paper") -> tuple[dict[str, np.ndarray], TennisEnv]:
     """Every contact of `sessions` protocol sessions: the ball before its frame, the head's velocity over it, its axes after."""
-    env = TennisEnv(controller.embedding, protocol_task(controller, sessions, balls, seed, world))
+    env = TennisEnv(controller.embedding, protocol_task(controller, sessions, balls, seed, world, launch=LAUNCHERS[launcher]))
     keep: dict[str, list] = {k: [] for k in ("ball_pos", "ball_vel", "ball_spin", "head_vel", "normal", "shaft", "target", "estimated_in",
                                              "needed_turn_deg", "solved_in")}
     obs = env.observe()
@@ -79,12 +81,14 @@ def main() -> None:
     parser.add_argument("--world", choices=("kinematic", "physics"), default="kinematic")
     parser.add_argument("--sessions", type=int, default=32)
     parser.add_argument("--seed", type=int, default=2023)
+    parser.add_argument("--launcher", choices=tuple(LAUNCHERS), default="paper", help="the balls (physics.launcher.LAUNCHERS)")
     parser.add_argument("--aim-face", choices=("True", "False"), default=None, help="unset: as the controller was trained")
     parser.add_argument("--reach-ball", choices=("True", "False"), default=None, help="unset: as the controller was trained")
     args = parser.parse_args()
     torch.set_num_threads(1)
     aim, reach = (None if flag is None else flag == "True" for flag in (args.aim_face, args.reach_ball))
-    c, env = contacts(Controller.load(args.checkpoint).with_constraints(aim, reach), args.world, args.sessions, args.seed)
+    c, env = contacts(Controller.load(args.checkpoint).with_constraints(aim, reach), args.world, args.sessions, args.seed,
+                      launcher=args.launcher)
     m = len(c["normal"])
     if m == 0:
         print(json.dumps({"checkpoint": str(args.checkpoint), "world": args.world, "hits": 0}))
@@ -108,7 +112,7 @@ def main() -> None:
             by_face |= lands_in(_rotate(rolled, across, b))
     cos_rel = -np.einsum("ij,ij->i", normal, rel) / np.linalg.norm(rel, axis=1)
     print(json.dumps({
-        "checkpoint": str(args.checkpoint), "world": args.world, "sessions": args.sessions, "seed": args.seed,
+        "checkpoint": str(args.checkpoint), "world": args.world, "launcher": args.launcher, "sessions": args.sessions, "seed": args.seed,
         "aim_face": env.cfg.character.constraints.aim_face, "reach_ball": env.cfg.character.constraints.reach_ball, "hits": m,
         "head_speed_m_s": _quantiles(np.linalg.norm(c["head_vel"], axis=1)),
         "head_velocity_median_m_s": np.median(c["head_vel"], 0).round(2).tolist(),
