@@ -106,8 +106,8 @@ class RefineArgs:
     launcher: Optional[LauncherName] = None
     """the balls the policy plays and is searched on (`physics.launcher.LAUNCHERS`): the paper's,
     rally-like ones (slower, half of them backspin, some short) for a player that is to return
-    the returns of rallies, or the main job's slices (backspin only); unset, those it was trained on. The refined policy's task carries
-    them; its evaluation (`eval`) is still the paper's"""
+    the returns of rallies, or the main job's slices (backspin only); unset, those it was trained
+    on. The refined policy's task carries them; its evaluation (`eval`) is still the paper's"""
     score: ScoreKind = "hit"
     """how hits rank: hit by eq. 9's bounce reward; aim by in/out, distance to the target and spin"""
     labels: Literal["gradient", "best", "face"] = "gradient"

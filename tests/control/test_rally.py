@@ -5,8 +5,8 @@ from tennislab.cli import main
 from tennislab.control.balls import INCOMING
 from tennislab.control.policy import Controller
 from tennislab.control.rally import Rally, RallyConfig, to_court, to_player
-from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_geodesic, quat_multiply
 from tennislab.eval.rally import RallyArgs
+from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_geodesic, quat_multiply
 
 
 def test_player_frames_are_a_half_turn_and_their_own_inverse():
