@@ -489,8 +489,7 @@ class DemonstrationEnv(TennisEnv):
         that looked at a ball then (the returned ball of a rally, another still in play); unset,
         at its own balls only"""
         self.cursor = np.zeros(len(start), int)
-        super().__init__(embedding, cfg)
-        self.set_pool(pool)
+        super().__init__(embedding, cfg, pool)
 
     def gaze_targets(self) -> np.ndarray:
         own = super().gaze_targets()

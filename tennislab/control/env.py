@@ -152,7 +152,9 @@ class TennisEnv:
     """N single-player tennis environments (kinematic world); the BatchedTask protocol of
     tennislab.rl.vecenv (observe, step, num_envs, num_actions, episode_length_buf)."""
 
-    def __init__(self, embedding: MotionEmbedding, cfg: TaskConfig) -> None:
+    def __init__(self, embedding: MotionEmbedding, cfg: TaskConfig, pool: Optional[Launch] = None) -> None:
+        """`pool`: the incoming balls to pick from; unset, `cfg.launch_pool` drawn from `cfg.launch`
+        (a draw costs seconds of ball flight whatever its size, so replays pass theirs)."""
         self.cfg = cfg
         self.embedding = embedding
         self.num_envs = cfg.num_envs
@@ -177,7 +179,7 @@ class TennisEnv:
             self.serves = serve_starts(embedding, self.flight, cfg.physics_hz, cfg.serve_poses, cfg.seed)
         self.serving = np.zeros(n, bool)
         self.serve_row = np.zeros(n, int)
-        self.set_pool(sample_launches(cfg.launch_pool, self.rng, launch_cfg, self.flight))
+        self.set_pool(sample_launches(cfg.launch_pool, self.rng, launch_cfg, self.flight) if pool is None else pool)
         self.pick = np.zeros(n, int)
         """the pool ball now incoming, per environment (its forecast is a lookup)"""
         self.episode_length_buf = torch.zeros(n, dtype=torch.long)
