@@ -43,6 +43,33 @@ class Lead:
     gain: float
 
 
+@dataclasses.dataclass(frozen=True)
+class BodySnapshot:
+    """L simulated bodies as they were: what a replay needs to play on exactly where play was (the
+    tracker keeps no state of its own)."""
+
+    state: np.ndarray      # (L, nstate) the simulation's full physics state (`BatchedSim.full_state`)
+    frame: CharacterFrame  # the simulated frame then, its pose features' velocities included
+
+    def take(self, rows: np.ndarray) -> "BodySnapshot":
+        index = torch.as_tensor(rows)
+        return BodySnapshot(self.state[rows], _frame_map(self.frame, lambda v: v[index]))
+
+    def repeat(self, times: int) -> "BodySnapshot":
+        """Each body `times` times over, in order (as `repeat_interleave`)."""
+        return BodySnapshot(np.repeat(self.state, times, 0), _frame_map(self.frame, lambda v: v.repeat_interleave(times, 0)))
+
+    @staticmethod
+    def concatenate(parts: list["BodySnapshot"]) -> "BodySnapshot":
+        names = [f.name for f in dataclasses.fields(CharacterFrame)]
+        frame = CharacterFrame(**{name: torch.cat([getattr(p.frame, name) for p in parts]) for name in names})
+        return BodySnapshot(np.concatenate([p.state for p in parts]), frame)
+
+
+def _frame_map(frame: CharacterFrame, fn) -> CharacterFrame:
+    return CharacterFrame(**{f.name: fn(getattr(frame, f.name)) for f in dataclasses.fields(CharacterFrame)})
+
+
 class SimulatedBody:
     """N simulated copies of a character's body, each following its kinematic target."""
 
@@ -93,6 +120,17 @@ class SimulatedBody:
             return
         for name in CharacterFrame.__dataclass_fields__:
             getattr(self.frame, name)[rows] = getattr(fresh, name)
+
+    def snapshot(self) -> BodySnapshot:
+        """Every body as it is now (copies)."""
+        return BodySnapshot(self.sim.full_state(), _frame_map(self.frame, torch.clone))
+
+    def restore(self, mask: np.ndarray, snapshot: BodySnapshot) -> None:
+        """Put the bodies of `mask` back as `snapshot` (one row each) holds them."""
+        self.sim.set_full_state(mask, snapshot.state)
+        rows = torch.as_tensor(np.flatnonzero(mask))
+        for f in dataclasses.fields(CharacterFrame):
+            getattr(self.frame, f.name)[rows] = getattr(snapshot.frame, f.name)
 
     def _pose(self, qpos: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
         """Root positions and local rotations (wxyz) of qpos rows."""

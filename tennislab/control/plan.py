@@ -2,7 +2,7 @@
 
 Beyond the paper. The policy's swings are mistimed by a frame or two (README, sessions 24-25),
 and cloning cannot reproduce the precision a return needs (`control refine` finds the better
-swings but its fit loses most of them). The kinematic world is deterministic, so a player can
+swings but its fit loses most of them). Both worlds are deterministic, so a player can
 instead try its swing before it plays it, in the spirit of sampling-based character control
 (SAMCON and its successors): when a ball is launched at it, the ball's approach is replayed K
 times from the state it was launched in (`search.play_branches`: branch 0 as the policy plays,
@@ -14,7 +14,8 @@ replays K offsets drawn about the best so far, with the noise narrowed, and keep
 by default only for the balls none of whose replays has landed in yet.
 
 The replays start where play was before the launch (`search.PlayState`: the observation, the
-MVAE rollout's state, the aims' and what the eyes followed) and see the ball from its launch; the player learns of a
+MVAE rollout's state, the aims', what the eyes followed and, in the physics world, the simulated
+body's whole state, `physics.BodySnapshot`) and see the ball from its launch; the player learns of a
 launch only after the step that made it, so the offsets start a step into each replay
 (`offset_from=1`) as they do in play. The replay is not the play itself (its frame is rebuilt
 from the pose features, to float error), so a planned outcome is a forecast: the planner counts
@@ -93,8 +94,6 @@ class SwingPlanner:
     """A controller whose action mean is offset, ball by ball, by the best of its imagined replays."""
 
     def __init__(self, controller: Controller, task: TaskConfig, cfg: PlanConfig, tally: PlanTally | None = None) -> None:
-        if task.world != "kinematic":
-            raise UserError("swing planning replays the kinematic world; play it there (no --world physics)")
         self.controller, self.task, self.cfg = controller, task, cfg
         self.std, self.windowed = branch_noise(controller.task, controller.embedding.latent_dim,
                                                cfg.latent_noise, cfg.correction_noise, cfg.turn_noise)

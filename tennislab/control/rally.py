@@ -75,7 +75,7 @@ class RallyConfig:
     """physics world: a simulated player whose joints are on average farther than this from its
     target pose has fallen, and gets up on its target (counted in the summary's `falls`)"""
     plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
-    """play-time swing planning (beyond the paper, `tennislab.control.plan`; kinematic world):
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`; rallies plan in the kinematic world only):
     each receiver replays the ball handed to it `plan.branches` times before it plays it"""
 
     def __post_init__(self) -> None:
@@ -90,7 +90,7 @@ class RallyConfig:
         if self.fall_distance_m <= 0:
             raise UserError(f"fall_distance_m must be positive, got {self.fall_distance_m}")
         if self.plan.on and self.world != "kinematic":
-            raise UserError("swing planning replays the kinematic world: leave out --world physics")
+            raise UserError("rallies plan in the kinematic world only: leave out --world physics")
 
 
 class Rally:

@@ -12,7 +12,7 @@ deterministic, so the policy's play can be branched instead. Each round:
    policy plays, every other with the action mean offset by one draw (latent and corrections),
    held for the whole approach; a racket turn's offset (policies with `racket_turn`) only in a
    few frames around the ball's hitting point. This is a local search around the policy, played exactly in the
-   world it is measured in (in the physics world the body starts on its character's pose);
+   world it is measured in (in the physics world the simulated body starts where play's was);
 3. a branch that misses scores minus its closest approach of racket head to ball; one that hits
    scores above every miss (`--score`): hit ranks hits by eq. 9's bounce reward (1 + r_ball),
    aim by where the return goes: in the court above out, nearer the target above farther, the
@@ -49,7 +49,7 @@ from tennislab.control.character import NUM_CORRECTIONS, NUM_RACKET_TURN, Kinema
 from tennislab.control.demos import NEVER, BallSchedule, DemonstrationEnv, LabelledStates, Played, clone
 from tennislab.control.env import TaskConfig, TennisEnv
 from tennislab.control.face import SolvedTurns, solve_turns
-from tennislab.control.physics import require_tracker
+from tennislab.control.physics import BodySnapshot, SimulatedBody, require_tracker
 from tennislab.control.policy import Controller
 from tennislab.embedding.rollout import MotionEmbedding
 from tennislab.errors import UserError
@@ -169,15 +169,18 @@ class PlayState:
     root: torch.Tensor      # (L, 3) and the root its rollout integrates from
     aims: np.ndarray        # (L, 2, 3) the face aim's turn and the racket reach's shift then (their searches start there)
     gaze: np.ndarray        # (L, 3) what the eyes followed in that step (NaN: nothing): the last ball still in play, in a rally the one just returned
+    body: Optional[BodySnapshot] = None
+    """the physics world: the simulated body then (None in the kinematic world)"""
 
     @staticmethod
-    def of(character: KinematicCharacter, observation: torch.Tensor, aims: np.ndarray, gaze: np.ndarray) -> "PlayState":
+    def of(character: KinematicCharacter, observation: torch.Tensor, aims: np.ndarray, gaze: np.ndarray,
+           body: Optional[SimulatedBody] = None) -> "PlayState":
         """The state of a kinematic `character` (N players) about to play from `observation`, with
         its aims (N, 2, 3) then (the face aim's turn and the racket reach's shift) and its gaze
-        target in the step (N, 3), all in its own frame."""
+        target in the step (N, 3), all in its own frame; in the physics world with its simulated `body`."""
         rollout = character.rollout
         return PlayState(character.frame.features.clone(), observation.clone(), rollout.condition.clone(), rollout.root.clone(),
-                         np.array(aims, dtype=float), np.array(gaze, dtype=float))
+                         np.array(aims, dtype=float), np.array(gaze, dtype=float), None if body is None else body.snapshot())
 
     def take(self, rows: np.ndarray) -> "PlayState":
         return PlayState(**{f.name: _rows(getattr(self, f.name), rows) for f in dataclasses.fields(self)})
@@ -187,11 +190,20 @@ class PlayState:
         return PlayState(**{f.name: _join([getattr(p, f.name) for p in parts]) for f in dataclasses.fields(PlayState)})
 
 
-def _rows(values: torch.Tensor | np.ndarray, rows: np.ndarray) -> torch.Tensor | np.ndarray:
+def _rows(values, rows: np.ndarray):
+    if values is None or isinstance(values, BodySnapshot):
+        return None if values is None else values.take(rows)
     return values[torch.as_tensor(rows)] if isinstance(values, torch.Tensor) else values[rows]
 
 
-def _join(parts: list) -> torch.Tensor | np.ndarray:
+def _join(parts: list):
+    if parts[0] is None or isinstance(parts[0], BodySnapshot):
+        present = [p is not None for p in parts]
+        if not all(present):
+            if any(present):
+                raise ValueError("cannot join play states of the kinematic and the physics world")
+            return None
+        return BodySnapshot.concatenate(parts)
     return torch.cat(parts) if isinstance(parts[0], torch.Tensor) else np.concatenate(parts)
 
 
@@ -219,7 +231,8 @@ class Launches:
 def before_step(env: TennisEnv, obs: torch.Tensor) -> tuple[PlayState, np.ndarray]:
     """The state of every environment before a step of `env` played from observation `obs`, and
     `env.balls_launched` then (`new_launches` tells the launches of the step by it)."""
-    return PlayState.of(env.character, obs, np.stack([env.face_turn, env.ball_shift], 1), env.gaze_targets()), env.balls_launched.copy()
+    aims = np.stack([env.face_turn, env.ball_shift], 1)
+    return PlayState.of(env.character, obs, aims, env.gaze_targets(), env.body), env.balls_launched.copy()
 
 
 def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
@@ -326,6 +339,10 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
     env.character.rollout.condition[:] = start.condition.repeat_interleave(k, 0)
     env.character.rollout.root[:] = start.root.repeat_interleave(k, 0)
     env.face_turn[:], env.ball_shift[:] = np.repeat(start.aims[:, 0], k, 0), np.repeat(start.aims[:, 1], k, 0)
+    if start.body is not None:
+        if env.body is None:
+            raise UserError("these play states are the physics world's: replay them there")
+        env.body.restore(np.ones(n, bool), start.body.repeat(k))
     obs = start.observation.repeat_interleave(k, 0)
     for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
         with torch.no_grad():

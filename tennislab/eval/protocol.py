@@ -69,8 +69,8 @@ class EvalArgs:
     `SLICE_LAUNCH`, what the main job's near player hands the far one"""
     plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
     """play-time swing planning (beyond the paper, `tennislab.control.plan`): `--plan.branches K`
-    replays each ball's approach K times and plays the best; kinematic world only; off by default,
-    so the figures are the policy's own"""
+    replays each ball's approach K times and plays the best (in the physics world from the simulated
+    body's state); off by default, so the figures are the policy's own"""
     torch_threads: int = 1
 
     def __post_init__(self) -> None:
@@ -80,8 +80,6 @@ class EvalArgs:
             if self.records < 1:
                 raise UserError("--motion-out writes the kept sessions: give --records 1 or more")
             check_dataset_output(self.motion_out)
-        if self.plan.on and self.world != "kinematic":
-            raise UserError("--plan.branches replays the kinematic world: leave out --world physics")
 
 
 def session_frames(controller: Controller, balls: int) -> int:

@@ -92,7 +92,7 @@ def run(args: RallyArgs) -> dict:
     near, far = (_controller(name).with_constraints(args.aim_face, args.reach_ball) for name in (args.near, args.far))
     plan = args.plan
     if plan.on and args.world != "kinematic":
-        print("swing planning replays the kinematic world: the physics rallies play unplanned", file=sys.stderr)
+        print("rallies plan in the kinematic world only: the physics rallies play unplanned", file=sys.stderr)
         plan = dataclasses.replace(plan, branches=0)
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,

@@ -471,6 +471,15 @@ class BatchedSim:
         """(N, nstate) mjSTATE_FULLPHYSICS rows, as mujoco.rollout takes them (a copy)."""
         return self._state.copy()
 
+    def set_full_state(self, mask: np.ndarray, states: np.ndarray) -> None:
+        """Put the worlds in `mask` back in `states` (one `full_state` row each, or one row for
+        all): a snapshot restored, time and activations included; the others are untouched."""
+        mask = self._check_mask(mask)
+        states = self._rows(states, int(mask.sum()), self.layout.size, "state")
+        self._state[mask] = states
+        self._reset_state[mask] = states
+        self._forget_racket(mask)
+
     def _racket_pose(self, substep: int) -> tuple[np.ndarray, np.ndarray]:
         """(N, R, 3) head centres and (N, R, 4) orientations at the start of `substep`."""
         sens = self._sensors[:, substep]

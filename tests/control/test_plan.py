@@ -30,9 +30,11 @@ def test_offsets_can_start_a_step_into_the_replay(tiny):
     assert not late.offset_on[1, 0].any() and late.offset_on[1, 1:].all()
 
 
-def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny):
+@pytest.mark.parametrize("world", ["kinematic", "physics"])
+def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny, world):
+    """In the physics world the replay's simulated body starts from play's (`BodySnapshot`)."""
     tiny = tiny.with_constraints(True, True)  # the aims' searches carry state from step to step too
-    task = protocol_task(tiny, num_envs=1, balls=2, seed=5)
+    task = protocol_task(tiny, num_envs=1, balls=2, seed=5, world=world)
     env = TennisEnv(tiny.embedding, task)
     obs, seen, found = env.observe(), [], []
     for _ in range(env.max_episode_length):
@@ -146,21 +148,19 @@ def test_plan_settings_are_checked(tiny, tmp_path):
         PlanConfig(branches=1)
     with pytest.raises(UserError, match="rounds"):
         PlanConfig(branches=4, rounds=0)
-    with pytest.raises(UserError, match="kinematic"):
-        SwingPlanner(tiny, dataclasses.replace(protocol_task(tiny, 1, 1, 0), world="physics"), PlanConfig(branches=4))
-    assert main(["eval", "x.pt", "--world", "physics", "--plan.branches", "4", "--out", str(tmp_path / "o")]) == 2
     from tennislab.control.rally import RallyConfig
 
     with pytest.raises(UserError, match="kinematic"):
         RallyConfig(world="physics", plan=PlanConfig(branches=4))
 
 
-def test_eval_reports_what_the_planner_forecast(tiny_checkpoint, tmp_path):
+@pytest.mark.parametrize("world", ["kinematic", "physics"])
+def test_eval_reports_what_the_planner_forecast(tiny_checkpoint, tmp_path, world):
     out = tmp_path / "eval"
     assert main(["eval", str(tiny_checkpoint), "--sessions", "2", "--balls", "1", "--batch", "2", "--records", "0", "--no-analyses",
-                 "--plan.branches", "3", "--out", str(out)]) == 0
+                 "--plan.branches", "3", "--world", world, "--out", str(out)]) == 0
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["plan"]["branches"] == 3 and metrics["plan"]["planned_balls"] == 2
+    assert metrics["world"] == world and metrics["plan"]["branches"] == 3 and metrics["plan"]["planned_balls"] == 2
     assert metrics["sessions"]["balls"] == 2
 
 

@@ -60,7 +60,7 @@ def test_a_physics_rally_counts_its_falls_in_the_summary(tiny_checkpoint, tmp_pa
     assert all(isinstance(n, int) and n >= 0 for n in summary["falls"].values())
     printed = capsys.readouterr()
     assert "falls" in printed.out
-    assert "play unplanned" in printed.err and "plan" not in summary, "the planner replays the kinematic world only"
+    assert "play unplanned" in printed.err and "plan" not in summary, "rallies plan in the kinematic world only"
     assert main(args[:-2] + ["--fall-distance-m", "0", "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
 

@@ -58,6 +58,27 @@ def test_a_trial_step_is_bit_identical_to_the_step_and_changes_nothing(chain_mod
         np.testing.assert_array_equal(tried, sim.get_state().qpos[worlds])
 
 
+def test_a_restored_snapshot_steps_on_bit_identically_and_only_in_its_worlds(chain_model):
+    """`set_full_state` is what a physics-world replay starts from (`control.physics.BodySnapshot`):
+    the worlds put back must play the same step again, exactly, and the others stay as they were."""
+    rng = np.random.default_rng(4)
+    with _sim(chain_model) as sim:
+        sim.step(_random_ctrl(chain_model, 6, rng))
+        snapshot, ctrl = sim.full_state(), _random_ctrl(chain_model, 6, rng)
+        sim.step(ctrl)
+        stepped = sim.full_state()
+        sim.step(_random_ctrl(chain_model, 6, rng))
+        moved_on = sim.full_state()
+        mask = np.array([True, False, True, False, False, True])
+        sim.set_full_state(mask, snapshot[mask])
+        np.testing.assert_array_equal(sim.full_state()[mask], snapshot[mask])
+        np.testing.assert_array_equal(sim.full_state()[~mask], moved_on[~mask])
+        sim.step(ctrl)
+        np.testing.assert_array_equal(sim.full_state()[mask], stepped[mask])
+        with pytest.raises(ValueError, match="state"):
+            sim.set_full_state(mask, snapshot[:2])
+
+
 @pytest.mark.parametrize("hz", [120, 360])
 def test_batched_step_equals_sequential_mj_step(chain_model, hz):
     """Each world matches its own mj_step loop (qacc_warmstart cleared per control step, as rollout does)."""
