@@ -491,6 +491,11 @@ class DemonstrationEnv(TennisEnv):
         self.cursor = np.zeros(len(start), int)
         super().__init__(embedding, cfg, pool)
 
+    def launch_first(self) -> None:
+        """Send every environment its first scheduled ball now, before any step (a replay of play
+        taken just after a launch); its schedule's first frame is then 0."""
+        self._launch(np.ones(self.num_envs, bool))
+
     def gaze_targets(self) -> np.ndarray:
         own = super().gaze_targets()
         if self.first_gaze is None:

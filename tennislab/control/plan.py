@@ -13,13 +13,16 @@ around its best offset (the cross-entropy method's narrowing, with one elite): e
 replays K offsets drawn about the best so far, with the noise narrowed, and keeps what beats it;
 by default only for the balls none of whose replays has landed in yet.
 
-The replays start where play was before the launch (`search.PlayState`: the observation, the
-MVAE rollout's state, the aims', what the eyes followed and, in the physics world, the simulated
-body's whole state, `physics.BodySnapshot`) and see the ball from its launch; the player learns of a
-launch only after the step that made it, so the offsets start a step into each replay
-(`offset_from=1`) as they do in play. The replay is not the play itself (its frame is rebuilt
-from the pose features, to float error), so a planned outcome is a forecast: the planner counts
-what it forecast beside what happened.
+The replays start where play was (`search.PlayState`: the observation, the MVAE rollout's state,
+the aims', what the eyes followed and, in the physics world, the simulated body's whole state,
+`physics.BodySnapshot`). In `eval` (`play_planned`) that is just after the step that launched the
+ball, which the player learns of only then: the ball is sent as the replay starts and the offsets
+apply from its first step. A replay from before the launch step would miss what that step did: on
+slices 85 of 120 balls came while the last one, missed, was still coming, and the aims worked on
+it in that step. The rally plans from before the step that handed the ball on, the offsets a step
+into each replay (`offset_from=1`). The replay is not the play itself (its frame is rebuilt from
+the pose features, to float error), so a planned outcome is a forecast: the planner counts what it
+forecast beside what happened.
 """
 
 from __future__ import annotations
@@ -32,7 +35,7 @@ import torch
 from tennislab.control.balls import INCOMING
 from tennislab.control.env import TaskConfig, TennisEnv
 from tennislab.control.policy import Controller
-from tennislab.control.search import Launches, ScoreKind, before_step, branch_noise, new_launches, play_branches
+from tennislab.control.search import Launches, ScoreKind, branch_noise, new_launches, play_branches, play_state
 from tennislab.errors import UserError
 
 
@@ -104,8 +107,9 @@ class SwingPlanner:
     def act(self, obs: torch.Tensor) -> torch.Tensor:
         return self.controller.act(obs) + self.held
 
-    def plan(self, envs: np.ndarray, launches: Launches) -> None:
-        """Choose the held offsets of `envs` (E,), which have just been sent `launches` (E balls)."""
+    def plan(self, envs: np.ndarray, launches: Launches, launched: bool = False) -> None:
+        """Choose the held offsets of `envs` (E,), which have just been sent `launches` (E balls),
+        their states play's before the launch step or, `launched`, after it (`search.play_branches`)."""
         if not len(envs):
             return
         g, k = len(envs), self.cfg.branches
@@ -117,7 +121,8 @@ class SwingPlanner:
                 break
             result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches.take(rows) if round_ else launches, k,
                                    self.std * self.cfg.narrowing ** round_, self.generator, windowed=self.windowed,
-                                   window=TURN_WINDOW, offset_from=1, centre=best[torch.as_tensor(rows)] if round_ else None)
+                                   window=TURN_WINDOW, offset_from=0 if launched else 1, centre=best[torch.as_tensor(rows)] if round_ else None,
+                                   launched=launched)
             score = result.score(self.cfg.score).reshape(len(rows), k)
             top = score.argmax(1)  # ties go to the lower branch: the policy first, then the best so far
             chosen, top_score = np.arange(len(rows)) * k + top, score[np.arange(len(rows)), top]
@@ -139,8 +144,9 @@ def play_planned(env: TennisEnv, planner: SwingPlanner) -> None:
     """One session batch of `env` to its end, `planner` choosing each launched ball's offset."""
     obs = env.observe()
     for _ in range(env.max_episode_length):
-        before, launched = before_step(env, obs)
+        launched = env.balls_launched.copy()
         obs, *_ = env.step(planner.act(obs))
         planner.release(env.balls.state != INCOMING)
-        planner.plan(*new_launches(env, before, launched))
+        if (env.balls_launched > launched).any():
+            planner.plan(*new_launches(env, play_state(env, obs), launched), launched=True)
 

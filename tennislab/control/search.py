@@ -228,11 +228,16 @@ class Launches:
                         np.concatenate([p.target for p in parts]), np.concatenate([p.topspin for p in parts]))
 
 
+def play_state(env: TennisEnv, obs: torch.Tensor) -> PlayState:
+    """The state of every environment of `env` about to play from observation `obs`."""
+    aims = np.stack([env.face_turn, env.ball_shift], 1)
+    return PlayState.of(env.character, obs, aims, env.gaze_targets(), env.body)
+
+
 def before_step(env: TennisEnv, obs: torch.Tensor) -> tuple[PlayState, np.ndarray]:
     """The state of every environment before a step of `env` played from observation `obs`, and
     `env.balls_launched` then (`new_launches` tells the launches of the step by it)."""
-    aims = np.stack([env.face_turn, env.ball_shift], 1)
-    return PlayState.of(env.character, obs, aims, env.gaze_targets(), env.body), env.balls_launched.copy()
+    return play_state(env, obs), env.balls_launched.copy()
 
 
 def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, progress: bool = False) -> tuple[Launches, float]:
@@ -251,11 +256,12 @@ def own_launches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskC
     return Launches.concatenate(found), float(shots["hit"].mean()) if len(shots["hit"]) else 0.0
 
 
-def new_launches(env: TennisEnv, before: PlayState, launched: np.ndarray) -> tuple[np.ndarray, Launches]:
-    """The environments that launched a ball in the step just taken, and those balls with the state
-    `before` it (`launched`: `env.balls_launched` then, as `before_step` gives both)."""
+def new_launches(env: TennisEnv, state: PlayState, launched: np.ndarray) -> tuple[np.ndarray, Launches]:
+    """The environments that launched a ball in the step just taken, and those balls with `state`:
+    play's before that step (as `before_step` gives it, with `launched`, `env.balls_launched` then)
+    or after it (`play_state`)."""
     new = np.nonzero(env.balls_launched > launched)[0]
-    return new, Launches(before.take(new), env.pool.take(env.pick[new]), env.target[new], env.target_topspin[new])
+    return new, Launches(state.take(new), env.pool.take(env.pick[new]), env.target[new], env.target_topspin[new])
 
 
 def branch_noise(task: TaskConfig, latent_dim: int, latent_noise: float, correction_noise: float,
@@ -303,15 +309,20 @@ class Branches:
 def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: TaskConfig, launches: Launches, branches: int,
                   offset_std: torch.Tensor, generator: torch.Generator, extra_frames: int = 8, progress: bool = False,
                   windowed: Optional[torch.Tensor] = None, window: tuple[int, int] = (0, 0), offset_from: int = 0,
-                  centre: Optional[torch.Tensor] = None) -> Branches:
+                  centre: Optional[torch.Tensor] = None, launched: bool = False) -> Branches:
     """Replay each launch `branches` times from its state with action offsets (branch 0: none,
     or the launch's `centre` (G, A), around which the others are drawn), until every ball has
     passed its hitting point `extra_frames` ago. An offset is held over the whole approach from
     step `offset_from` on, except on the actions `windowed` (A,) bool: those only from window[0]
-    steps before the ball's hitting point to window[1] after it."""
+    steps before the ball's hitting point to window[1] after it.
+
+    The states are play's before the step that launched each ball (`before_step`), whose launch
+    ends the replay's step 0, or with `launched` play's just after that step (`play_state`): the
+    ball is then sent as the replay starts. Play's launch step can act on the ball before (a miss
+    still coming, on which the aims work), which a replay from before it lacks."""
     g, k = len(launches), branches
     n = g * k
-    schedule = BallSchedule(frame=np.column_stack([np.ones(n, int), np.full(n, NEVER)]),
+    schedule = BallSchedule(frame=np.column_stack([np.full(n, 0 if launched else 1), np.full(n, NEVER)]),
                             ball=np.column_stack([np.repeat(np.arange(g), k), np.zeros(n, int)]),
                             target=np.stack([np.repeat(launches.target, k, 0), np.full((n, 2), np.nan)], 1),
                             topspin=np.column_stack([np.repeat(launches.topspin, k), np.ones(n, bool)]),
@@ -321,14 +332,14 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
                                       stagger_episodes=False, terminate_on_fall=False, serve_fraction=0.0)
     start = launches.state
     env = DemonstrationEnv(embedding, replay_task, start.features.repeat_interleave(k, 0), launches.ball, schedule,
-                           first_gaze=np.repeat(start.gaze, k, 0))
+                           first_gaze=None if launched else np.repeat(start.gaze, k, 0))
     steps = min(frames, 1 + int(env.hit_frame[:g].max()) + extra_frames)
     offsets = torch.randn(n, offset_std.numel(), generator=generator) * offset_std
     offsets[::k] = 0.0
     if centre is not None:
         offsets += centre.repeat_interleave(k, 0)
     windowed = torch.zeros(offset_std.numel(), dtype=torch.bool) if windowed is None else windowed
-    hitting_step = np.repeat(env.hit_frame[:g], k)  # after the launch, which ends step 0
+    hitting_step = np.repeat(env.hit_frame[:g], k) - int(launched)  # steps after the launch, which ends step 0 or precedes it
     actor.eval()
     obs_all, act_all, rew_all, on_all = [], [], [], []
     hit, hit_step = np.zeros(n, bool), np.full(n, -1)
@@ -343,6 +354,8 @@ def play_branches(actor: torch.nn.Module, embedding: MotionEmbedding, task: Task
         if env.body is None:
             raise UserError("these play states are the physics world's: replay them there")
         env.body.restore(np.ones(n, bool), start.body.repeat(k))
+    if launched:
+        env.launch_first()
     obs = start.observation.repeat_interleave(k, 0)
     for t in tqdm(range(steps), desc="branches", unit="frame", disable=not progress):
         with torch.no_grad():

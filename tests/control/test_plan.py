@@ -9,7 +9,7 @@ import tennislab.control.plan as plan_module
 from tennislab.cli import main
 from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner
 from tennislab.control.env import TennisEnv
-from tennislab.control.search import Launches, before_step, new_launches, own_launches, play_branches
+from tennislab.control.search import Launches, before_step, new_launches, own_launches, play_branches, play_state
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task, run_sessions
 from tennislab.rl.vecenv import policy_observation
@@ -31,26 +31,30 @@ def test_offsets_can_start_a_step_into_the_replay(tiny):
 
 
 @pytest.mark.parametrize("world", ["kinematic", "physics"])
-def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny, world):
-    """In the physics world the replay's simulated body starts from play's (`BodySnapshot`)."""
+@pytest.mark.parametrize("launched", [False, True])
+def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny, world, launched):
+    """From play's state before the launch step, or (`launched`, as `eval` plans) just after it.
+    In the physics world the replay's simulated body starts from play's (`BodySnapshot`)."""
     tiny = tiny.with_constraints(True, True)  # the aims' searches carry state from step to step too
     task = protocol_task(tiny, num_envs=1, balls=2, seed=5, world=world)
     env = TennisEnv(tiny.embedding, task)
     obs, seen, found = env.observe(), [], []
     for _ in range(env.max_episode_length):
-        before, launched = before_step(env, obs)
+        before, launched_before = before_step(env, obs)
         seen.append(obs.clone())
         obs, *_ = env.step(tiny.act(obs))
-        envs, launches = new_launches(env, before, launched)
+        envs, launches = new_launches(env, play_state(env, obs) if launched else before, launched_before)
         if len(envs):
-            found.append((len(seen) - 1, launches))
+            found.append((len(seen) - (0 if launched else 1), launches))
     (first, _), (second, launches) = found
     assert second > first, "the second ball, whose observation before launch holds the first one's target"
-    replay = play_branches(tiny.actor, tiny.embedding, task, launches, 2, torch.zeros(env.num_actions), torch.Generator().manual_seed(0))
+    replay = play_branches(tiny.actor, tiny.embedding, task, launches, 2, torch.zeros(env.num_actions), torch.Generator().manual_seed(0),
+                           launched=launched)
     assert torch.equal(replay.obs[0, 0], seen[second][0])
     # The pose rebuilt from its features plays on as the play did, to float error.
     steps = min(replay.obs.shape[1], len(seen) - second)
     assert torch.allclose(replay.obs[0, 1:steps], torch.cat(seen[second + 1 : second + steps]), atol=1e-3)
+    assert replay.hitting_step[0] == env.hit_frame[env.pick[0]] - int(launched)
 
 
 def test_the_planner_holds_the_best_replays_offset_and_ties_go_to_the_policy(tiny, monkeypatch):
