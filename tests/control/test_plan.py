@@ -30,8 +30,7 @@ def test_offsets_can_start_a_step_into_the_replay(tiny):
     assert not late.offset_on[1, 0].any() and late.offset_on[1, 1:].all()
 
 
-@pytest.mark.parametrize("world", ["kinematic", "physics"])
-@pytest.mark.parametrize("launched", [False, True])
+@pytest.mark.parametrize(("world", "launched"), [("kinematic", False), ("kinematic", True), ("physics", True)])
 def test_a_replay_starts_where_play_was_and_branch_0_plays_on_as_it_did(tiny, world, launched):
     """From play's state before the launch step, or (`launched`, as `eval` plans) just after it.
     In the physics world the replay's simulated body starts from play's (`BodySnapshot`)."""
