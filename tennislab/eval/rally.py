@@ -34,7 +34,8 @@ class RallyArgs:
     """near player: a shipped controller (rh1, rh2, lh2, or rh1_aim: rh1 refined to play with the
     face aim, the kinematic world's best) or a controller checkpoint path"""
     far: str = "lh2"
-    """far player: a shipped controller or a controller checkpoint path"""
+    """far player: a shipped controller (as for `near`; lh2_slice: lh2 refined on the slices a rally
+    hands it, session 29) or a controller checkpoint path"""
     out: Path = Path("out/rally")
     """rally.mp4 and rally.npz (the rendered court's rallies), shots.npz (every rally), summary.json, report.md, config.json"""
     courts: int = 8
