@@ -191,8 +191,10 @@ class PlayState:
 
 
 def _rows(values, rows: np.ndarray):
-    if values is None or isinstance(values, BodySnapshot):
-        return None if values is None else values.take(rows)
+    if values is None:
+        return None
+    if isinstance(values, BodySnapshot):
+        return values.take(rows)
     return values[torch.as_tensor(rows)] if isinstance(values, torch.Tensor) else values[rows]
 
 
