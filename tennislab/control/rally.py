@@ -75,8 +75,9 @@ class RallyConfig:
     """physics world: a simulated player whose joints are on average farther than this from its
     target pose has fallen, and gets up on its target (counted in the summary's `falls`)"""
     plan: PlanConfig = dataclasses.field(default_factory=PlanConfig)
-    """play-time swing planning (beyond the paper, `tennislab.control.plan`; rallies plan in the kinematic world only):
-    each receiver replays the ball handed to it `plan.branches` times before it plays it"""
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`): each receiver replays
+    the ball handed to it `plan.branches` times before it plays it, in the rally's world (in the
+    physics world from its simulated body's state)"""
 
     def __post_init__(self) -> None:
         if self.world not in ("kinematic", "physics"):
@@ -89,8 +90,6 @@ class RallyConfig:
             raise UserError(f"physics_hz must be a multiple of 30, got {self.physics_hz}")
         if self.fall_distance_m <= 0:
             raise UserError(f"fall_distance_m must be positive, got {self.fall_distance_m}")
-        if self.plan.on and self.world != "kinematic":
-            raise UserError("rallies plan in the kinematic world only: leave out --world physics")
 
 
 class Rally:
@@ -143,7 +142,8 @@ class Rally:
         self.history: dict[str, list] = {"root": [], "rot": [], "phase": [], "ball": []}
         self.handed = np.zeros(r, bool)
         """courts whose ball was fed or handed to its receiver in this step"""
-        self.planners = ([SwingPlanner(c, dataclasses.replace(c.task, num_envs=r, world="kinematic", physics_hz=cfg.physics_hz, surface=cfg.surface),
+        self.planners = ([SwingPlanner(c, dataclasses.replace(c.task, num_envs=r, world=cfg.world, tracker=str(cfg.tracker),
+                                                          physics_hz=cfg.physics_hz, surface=cfg.surface),
                                        dataclasses.replace(cfg.plan, seed=cfg.plan.seed + i), PlanTally())
                           for i, c in enumerate(self.controllers)] if cfg.plan.on else [])
         """each player's swing planner (`RallyConfig.plan`), playing in its place"""
@@ -180,7 +180,7 @@ class Rally:
                                     to_player(self.balls.vel, side), self.target_own[i], self.topspin[i])
             gaze = np.where(in_play[:, None], to_player(self.balls.pos, side), np.nan)
             if self.planners:
-                states.append(PlayState.of(player, obs, self._own_aims(i), gaze))
+                states.append(PlayState.of(player, obs, self._own_aims(i), gaze, self.bodies[i] if self.bodies else None))
             actions = (self.planners[i] if self.planners else controller).act(obs)
             latent, corrections = actions[:, : controller.embedding.latent_dim], actions[:, controller.embedding.latent_dim :]
             self.prev_racket[i] = self.played[i].racket_centre.clone()

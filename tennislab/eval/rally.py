@@ -11,7 +11,6 @@ forecast).
 from __future__ import annotations
 
 import dataclasses
-import sys
 import time
 from pathlib import Path
 from typing import Literal, Optional
@@ -69,10 +68,10 @@ class RallyArgs:
     """both players move the racket head onto a ball they would just miss (beyond the paper:
     `tennislab.control.reach.reach_balls`; on by default); None, each as its controller was trained"""
     plan: PlanConfig = dataclasses.field(default_factory=lambda: PlanConfig(branches=8))
-    """play-time swing planning (beyond the paper, `tennislab.control.plan`; kinematic world only,
-    the physics world plays unplanned): each receiver replays the ball handed to it
-    `--plan.branches` times (8 by default; 0 plays the policies alone, about 5 times faster)
-    and plays the best. On the default rallies it took the mean rally length from 0.5 to 1.1"""
+    """play-time swing planning (beyond the paper, `tennislab.control.plan`): each receiver replays
+    the ball handed to it `--plan.branches` times (8 by default; 0 plays the policies alone, about
+    5 times faster) and plays the best; in the physics world the replays start from its simulated
+    body's state. On the default rallies it took the mean rally length from 0.5 to 1.1"""
 
 
 def _controller(name: str) -> Controller:
@@ -91,13 +90,9 @@ def run(args: RallyArgs) -> dict:
     torch.set_num_threads(args.torch_threads)
     started = time.perf_counter()
     near, far = (_controller(name).with_constraints(args.aim_face, args.reach_ball) for name in (args.near, args.far))
-    plan = args.plan
-    if plan.on and args.world != "kinematic":
-        print("rallies plan in the kinematic world only: the physics rallies play unplanned", file=sys.stderr)
-        plan = dataclasses.replace(plan, branches=0)
     rally = Rally(near, far, RallyConfig(rallies=args.courts, points=args.points, max_shots=args.max_shots, max_seconds=args.max_seconds,
                                          surface=args.surface, seed=args.seed, world=args.world, tracker=args.tracker,
-                                         fall_distance_m=args.fall_distance_m, plan=plan))
+                                         fall_distance_m=args.fall_distance_m, plan=args.plan))
     shots = rally.play()
     court = busiest_court(shots, args.courts, args.points)
     record = rally.record(court, shots)
@@ -106,7 +101,7 @@ def run(args: RallyArgs) -> dict:
                "reach_ball": {"near": near.task.character.constraints.reach_ball, "far": far.task.character.constraints.reach_ball},
                "rallies": summarize_rallies(shots)}
     if rally.planners:
-        summary["plan"] = {side: p.tally.summary(plan) for side, p in zip(("near", "far"), rally.planners)}
+        summary["plan"] = {side: p.tally.summary(args.plan) for side, p in zip(("near", "far"), rally.planners)}
     if rally.bodies:
         summary["falls"] = {"near": rally.bodies[0].falls, "far": rally.bodies[1].falls}
     args.out.mkdir(parents=True, exist_ok=True)

@@ -151,10 +151,6 @@ def test_plan_settings_are_checked(tiny, tmp_path):
         PlanConfig(branches=1)
     with pytest.raises(UserError, match="rounds"):
         PlanConfig(branches=4, rounds=0)
-    from tennislab.control.rally import RallyConfig
-
-    with pytest.raises(UserError, match="kinematic"):
-        RallyConfig(world="physics", plan=PlanConfig(branches=4))
 
 
 @pytest.mark.parametrize("world", ["kinematic", "physics"])
@@ -168,16 +164,18 @@ def test_eval_reports_what_the_planner_forecast(tiny_checkpoint, tmp_path, world
 
 
 
-def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch):
+@pytest.mark.parametrize("world", ["kinematic", "physics"])
+def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch, world):
     """Both receivers of a rally plan: the shipped players (the untrained one returns nothing to
     hand on), both aims on. Planned without noise the rally plays as it does unplanned, and every
     replay starts from its receiver's state in its own frame (the far player's ball turned half a
-    turn, its gaze on the ball it has just returned) and plays on as the rally did."""
+    turn, its gaze on the ball it has just returned; in the physics world its simulated body) and
+    plays on as the rally did."""
     from tennislab.control.policy import Controller, shipped_policy
     from tennislab.control.rally import Rally, RallyConfig
 
     near, far = (Controller.load(shipped_policy(style)).with_constraints(True, True) for style in ("rh1", "lh2"))
-    cfg = RallyConfig(rallies=2, points=1, max_seconds=2.5)
+    cfg = RallyConfig(rallies=2, points=1, max_seconds=2.5, world=world)
     alone = Rally(near, far, cfg).play(progress=False)
     rally = Rally(near, far, dataclasses.replace(cfg, plan=PlanConfig(branches=2, latent_noise=0.0, correction_noise=0.0, turn_noise=0.0)))
     calls, seen = [], {}
@@ -200,6 +198,9 @@ def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch):
     monkeypatch.setattr(SwingPlanner, "act", spy_act)
     monkeypatch.setattr(plan_module, "play_branches", spy_branches)
     planned = rally.play(progress=False)
+    # In physics the rebuilt pose's float error (3e-5 a step into the replay) grows through the
+    # tracker and the contacts, to 4e-3 some 45 steps on; a body not restored is off by metres.
+    tolerance = 1e-3 if world == "kinematic" else 1e-2
     for column in ("hit", "hit_frame", "launch_frame", "hitter", "bounce_in"):
         assert np.array_equal(alone[column], planned[column]), column
     assert {player for player, *_ in calls} == {0, 1}, "the near player planned the feeds, the far one a return"
@@ -212,4 +213,4 @@ def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch):
             steps = [t for t in range(1, last) if (player, start + t) in seen]
             assert len(steps) >= 10
             played = torch.stack([seen[player, start + t][court] for t in steps])
-            assert torch.allclose(branch[steps], played, atol=1e-3), f"player {player}'s replay on court {court} plays on as the rally did"
+            assert torch.allclose(branch[steps], played, atol=tolerance), f"player {player}'s replay on court {court} plays on as the rally did"

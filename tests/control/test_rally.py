@@ -53,14 +53,14 @@ def test_a_physics_rally_counts_its_falls_in_the_summary(tiny_checkpoint, tmp_pa
 
     out = tmp_path / "physics"
     args = ["rally", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--courts", "2", "--points", "1",
-            "--max-seconds", "1", "--world", "physics", "--no-video", "--out", str(out)]
+            "--max-seconds", "1", "--world", "physics", "--plan.branches", "2", "--no-video", "--out", str(out)]
     assert main(args) == 0
     summary = json.loads((out / "summary.json").read_text())
     assert summary["world"] == "physics" and set(summary["falls"]) == {"near", "far"}
     assert all(isinstance(n, int) and n >= 0 for n in summary["falls"].values())
     printed = capsys.readouterr()
     assert "falls" in printed.out
-    assert "play unplanned" in printed.err and "plan" not in summary, "rallies plan in the kinematic world only"
+    assert summary["plan"]["near"]["planned_balls"] == 2, "the physics rally's receivers plan their feeds too"
     assert main(args[:-2] + ["--fall-distance-m", "0", "--out", str(tmp_path / "bad")]) == 2
     assert not (tmp_path / "bad").exists()
 
