@@ -113,6 +113,10 @@ class TaskConfig:
     """the low-level policy of the physics world"""
     body_physics_hz: int = 120
     """simulation rate of the physics world's body (the low-level policy's training rate)"""
+    fall_distance_m: Optional[float] = None
+    """physics world: a body whose joints are on average farther than this from its target gets up
+    on it, as in rallies (a rally's replays must play on as the rally does); None, the evaluation
+    protocol, leaves a fallen body where it lies"""
     terminate_on_fall: bool = True
     """end an episode when the root leaves the court area or drops (off for evaluation sessions)"""
     stagger_episodes: bool = True
@@ -168,7 +172,7 @@ class TennisEnv:
         self.character = KinematicCharacter(embedding, n, cfg.character)
         self.body = None
         if cfg.world == "physics":
-            self.body = SimulatedBody(self.character, Path(cfg.tracker), cfg.body_physics_hz)
+            self.body = SimulatedBody(self.character, Path(cfg.tracker), cfg.body_physics_hz, fall_distance_m=cfg.fall_distance_m)
         humanoid = self.character.humanoid
         self.flight = ball_flight(cfg.surface, cfg.physics_hz)
         head = humanoid.racket.contact_head(self.flight.params)

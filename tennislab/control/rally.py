@@ -143,7 +143,8 @@ class Rally:
         self.handed = np.zeros(r, bool)
         """courts whose ball was fed or handed to its receiver in this step"""
         self.planners = ([SwingPlanner(c, dataclasses.replace(c.task, num_envs=r, world=cfg.world, tracker=str(cfg.tracker),
-                                                          physics_hz=cfg.physics_hz, surface=cfg.surface),
+                                                          physics_hz=cfg.physics_hz, surface=cfg.surface,
+                                                          fall_distance_m=cfg.fall_distance_m),
                                        dataclasses.replace(cfg.plan, seed=cfg.plan.seed + i), PlanTally())
                           for i, c in enumerate(self.controllers)] if cfg.plan.on else [])
         """each player's swing planner (`RallyConfig.plan`), playing in its place"""

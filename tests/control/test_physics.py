@@ -1,3 +1,5 @@
+import dataclasses
+
 import numpy as np
 import torch
 
@@ -63,6 +65,10 @@ def test_a_body_left_past_the_fall_distance_gets_up_on_its_target(embedding):
     assert not torch.allclose(played.root_pos[1], target.root_pos[1], atol=1e-5)
     with pytest.raises(UserError, match="fall distance"):
         SimulatedBody(character, tracker, fall_distance_m=0.0)
+    # the tennis task's body gets up only when asked (a rally's replays), never in the evaluation protocol
+    task = stage_task(1, num_envs=1, launch_pool=1, world="physics", tracker=str(tracker))
+    assert TennisEnv(embedding, task).body.fall_distance_m is None
+    assert TennisEnv(embedding, dataclasses.replace(task, fall_distance_m=0.5)).body.fall_distance_m == 0.5
 
 
 def test_a_trial_step_is_the_step_that_follows_and_changes_nothing(embedding):
