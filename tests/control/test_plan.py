@@ -198,7 +198,7 @@ def test_a_rally_receivers_replays_play_on_as_the_rally_did(monkeypatch, world):
     monkeypatch.setattr(SwingPlanner, "act", spy_act)
     monkeypatch.setattr(plan_module, "play_branches", spy_branches)
     planned = rally.play(progress=False)
-    # a replay's body gets up where the rally's would (a far lh2 is left behind by its pose about every other ball)
+    # a replay's body gets up where the rally's would (a far lh2 is left behind by its pose about once a ball)
     assert all(planner.task.fall_distance_m == cfg.fall_distance_m for planner in rally.planners)
     # In physics the rebuilt pose's float error (3e-5 a step into the replay) grows through the
     # tracker and the contacts, to 4e-3 some 45 steps on; a body not restored is off by metres.
