@@ -16,6 +16,11 @@ It also solves each contact's own face (`face.solve_turns` on the exact contact 
 environment keeps, `BallRound.contact`) and reports the turn still needed there: with the face aim
 on (`--aim-face True`), how far the racket that played was from the face the aim looks for.
 
+With the face aim on it reports what the aim saw of each contact (`face.aim_faces`, watched here):
+whether the frame before foresaw it a frame ahead (where a turn set at that frame's end is whole at
+the contact), and how far into its own frame the contact came (a contact early in its frame takes
+only that share of a turn set in the frame itself, so there the aim can do little).
+
 Usage: .venv/bin/python scripts/policy_contacts.py CHECKPOINT [--world kinematic|physics] [--sessions 32] [--seed 2023] [--launcher paper|rally|slice] [--aim-face True|False] [--reach-ball True|False]
 Prints one JSON object. About two minutes on one core for 32 kinematic sessions.
 """
@@ -29,6 +34,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tennislab.control import face
 from tennislab.control.env import TennisEnv
 from tennislab.control.face import return_shot, solve_turns
 from tennislab.control.policy import Controller
@@ -47,31 +53,62 @@ def _rotate(v: np.ndarray, axis: np.ndarray, angle: float) -> np.ndarray:
     return quat_apply(turn, torch.as_tensor(v, dtype=torch.float64)).numpy()
 
 
+class AimWatch:
+    """When in its look-ahead (fractions of a frame, NaN: no contact) the face aim's last call put each
+    player's contact, after its passes and search (`face.aim_faces` hands these to its compass search)."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.when = n, np.full(n, np.nan)
+        self._search = face._compass_search
+
+    def __enter__(self) -> "AimWatch":
+        def watched(balls, sweep, dt, turn, score, when, applied, cfg):
+            applied = self._search(balls, sweep, dt, turn, score, when, applied, cfg)
+            self.when = np.where(np.isfinite(score), when * cfg.frames, np.nan)
+            return applied
+
+        face._compass_search = watched
+        return self
+
+    def __exit__(self, *exc) -> None:
+        face._compass_search = self._search
+
+    def take(self) -> np.ndarray:
+        """The contacts' times the aim saw before the frame just played (then forgotten)."""
+        when, self.when = self.when, np.full(self.n, np.nan)
+        return when
+
+
 def contacts(controller: Controller, world: str, sessions: int, seed: int, balls: int = 15,
              launcher: LauncherName = "paper") -> tuple[dict[str, np.ndarray], TennisEnv]:
-    """Every contact of `sessions` protocol sessions: the ball before its frame, the head's velocity over it, its axes after."""
+    """Every contact of `sessions` protocol sessions: the ball before its frame, the head's velocity over it, its axes after,
+    and where the face aim (if on) put it before this frame and before the one ahead (`AimWatch.take`)."""
     env = TennisEnv(controller.embedding, protocol_task(controller, sessions, balls, seed, world, launch=LAUNCHERS[launcher]))
     keep: dict[str, list] = {k: [] for k in ("ball_pos", "ball_vel", "ball_spin", "head_vel", "normal", "shaft", "target", "estimated_in",
-                                             "needed_turn_deg", "solved_in")}
+                                             "needed_turn_deg", "solved_in", "aim_when", "aim_when_before")}
     obs = env.observe()
-    for _ in range(env.max_episode_length):
-        pos, vel, spin, returned = env.balls.pos.copy(), env.balls.vel.copy(), env.balls.spin.copy(), env.balls.returned.copy()
-        head_before = env.player_frame.racket_centre.clone()
-        obs, *_ = env.step(controller.act(obs))
-        new = np.flatnonzero(env.balls.returned & ~returned)
-        if not len(new):
-            continue
-        frame, rows = env.player_frame, torch.as_tensor(new)
-        axes = quat_to_matrix(frame.racket_quat[rows]).double().numpy()
-        for name, value in (("ball_pos", pos[new]), ("ball_vel", vel[new]), ("ball_spin", spin[new]),
-                            ("head_vel", (frame.racket_centre[rows] - head_before[rows]).double().numpy() * env.fps),
-                            ("normal", axes[:, :, 2]), ("shaft", axes[:, :, 0]), ("target", env.target[new]),
-                            ("estimated_in", env.balls.estimated_in[new])):
-            keep[name].append(value)
-        at = {key: value[new] for key, value in env.balls.contact.items()}
-        solved = solve_turns(at, env.balls.shots["target"][new], -env.balls.side[new], env.balls.head, env.balls.estimate_flight)
-        keep["needed_turn_deg"].append(np.degrees(np.linalg.norm(solved.turn, axis=1)))
-        keep["solved_in"].append(solved.lands_in)
+    seen_before = np.full(env.num_envs, np.nan)
+    with AimWatch(env.num_envs) as watch:
+        for _ in range(env.max_episode_length):
+            pos, vel, spin, returned = env.balls.pos.copy(), env.balls.vel.copy(), env.balls.spin.copy(), env.balls.returned.copy()
+            head_before = env.player_frame.racket_centre.clone()
+            obs, *_ = env.step(controller.act(obs))
+            seen = watch.take()
+            new = np.flatnonzero(env.balls.returned & ~returned)
+            if len(new):
+                frame, rows = env.player_frame, torch.as_tensor(new)
+                axes = quat_to_matrix(frame.racket_quat[rows]).double().numpy()
+                for name, value in (("ball_pos", pos[new]), ("ball_vel", vel[new]), ("ball_spin", spin[new]),
+                                    ("head_vel", (frame.racket_centre[rows] - head_before[rows]).double().numpy() * env.fps),
+                                    ("normal", axes[:, :, 2]), ("shaft", axes[:, :, 0]), ("target", env.target[new]),
+                                    ("estimated_in", env.balls.estimated_in[new]), ("aim_when", seen[new]),
+                                    ("aim_when_before", seen_before[new])):
+                    keep[name].append(value)
+                at = {key: value[new] for key, value in env.balls.contact.items()}
+                solved = solve_turns(at, env.balls.shots["target"][new], -env.balls.side[new], env.balls.head, env.balls.estimate_flight)
+                keep["needed_turn_deg"].append(np.degrees(np.linalg.norm(solved.turn, axis=1)))
+                keep["solved_in"].append(solved.lands_in)
+            seen_before = seen
     return {k: np.concatenate(v) if v else np.zeros((0, 3)) for k, v in keep.items()}, env
 
 
@@ -125,7 +162,18 @@ def main() -> None:
         "solved_at_contact_in": int(c["solved_in"].sum()),
         "turn_still_needed_deg": _quantiles(c["needed_turn_deg"]),
         "turn_still_needed_where_solved_in_deg": _quantiles(c["needed_turn_deg"][c["solved_in"]]) if c["solved_in"].any() else None,
+        **(_aim_sight(c) if env.cfg.character.constraints.aim_face else {}),
     }, indent=1))
+
+
+def _aim_sight(c: dict[str, np.ndarray]) -> dict:
+    """What the face aim saw of the contacts: foreseen a frame ahead, seen in their own frame, and how far into it."""
+    foreseen = np.nan_to_num(c["aim_when_before"], nan=-1.0) >= 1.0
+    in_frame = np.nan_to_num(c["aim_when"], nan=9.0) < 1.0
+    return {"aim_foresaw_a_frame_ahead": int(foreseen.sum()), "aim_foresaw_and_estimated_in": int((foreseen & c["estimated_in"]).sum()),
+            "aim_saw_in_its_frame": int(in_frame.sum()),
+            "aim_saw_in_the_first_fifth_of_its_frame": int((in_frame & (c["aim_when"] < 0.2)).sum()),
+            "contact_time_in_its_frame": _quantiles(c["aim_when"][in_frame]) if in_frame.any() else None}
 
 
 if __name__ == "__main__":

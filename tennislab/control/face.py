@@ -234,11 +234,24 @@ def aim_faces(balls: BallRound, sweep: HeadSweep, dt: float, held: np.ndarray, c
     frames = cfg.frames
     substeps = (len(centres) - 1) // frames
     will_hit, contact, when = balls.probe(centres, quats, dt)
+    end_quat = _end_quats(quats, when, substeps, frames)
+    dropped = ~will_hit & (turn != released).any(1)
     turn = np.where(will_hit[:, None], turn, released)
+    if dropped.any():
+        # A held turn that meets nothing goes back, and the racket that plays is then another one,
+        # which may meet its ball after all: probe that one too.
+        applied = turn
+        centres, quats = sweep(turn)
+        hits, tried, tried_when = balls.probe(centres, quats, dt)
+        found = dropped & hits
+        will_hit |= found
+        for key, value in contact.items():
+            value[found] = tried[key][found]
+        when[found] = tried_when[found]
+        end_quat[found] = _end_quats(quats, tried_when, substeps, frames)[found]
     rows = np.flatnonzero(will_hit)
     score = np.full(balls.n, np.inf)
     score[rows] = _shot_score(balls, rows, contact)
-    end_quat = _end_quats(quats, when, substeps, frames)
     gain = np.ones(balls.n)
     limit = math.radians(cfg.max_turn_deg)
     for _ in range(cfg.passes if len(rows) else 0):

@@ -126,6 +126,28 @@ def test_the_face_aim_turns_a_racket_back_when_no_ball_is_met():
     assert not turn.any(), "a turn going back ends"
 
 
+def test_the_face_aim_aims_a_racket_that_meets_its_ball_once_its_held_turn_is_let_go():
+    """A held turn whose racket misses goes back by `release`; the racket that then plays may meet
+    the ball (in the physics world a turn moves the simulated head), and it is aimed like any other."""
+    balls, (c0, q, c1), target = _swing(20.0)
+    held = np.tile([0.0, 0.0, 1.2], (3, 1))  # a roll about the face normal: the face itself is as it was
+    applied = []
+
+    def sweep(turn):
+        applied.append(turn.copy())
+        away = (np.abs(turn[:, 2]) > 0.9)[:, None] * np.array([0.0, 0.0, 2.0])  # a big roll carries the head over the ball
+        return sweep_ahead(c0 + away, q, c1 + away, _turned(q, turn), SUBSTEPS)
+
+    turn = aim_faces(balls, sweep, DT, held)
+    assert np.allclose(applied[0], held) and np.allclose(applied[1], held * FaceAim().release)
+    assert np.array_equal(applied[-1], turn)
+    centres, quats = sweep(turn)
+    hit = balls.fly_frame(centres[: SUBSTEPS + 1], quats[: SUBSTEPS + 1], DT, np.tile([0.5, -12.5], (3, 1)), np.full(3, "forehand"))
+    balls.estimate_returns(hit)
+    assert hit.all() and balls.estimated_in.all(), "the let-go racket was aimed, not left face down"
+    assert (np.linalg.norm(balls.estimated_bounce - target, axis=1) < 1.5).all()
+
+
 def test_the_sweep_ahead_extrapolates_steady_motion_over_any_number_of_frames():
     """The frames looked over after this one continue its motion: a head moving and spinning at a
     steady rate is where it would really be at the end of each extrapolated frame."""

@@ -36,3 +36,15 @@ def test_a_rotation_keeps_lengths_and_turns_by_its_angle():
     v, axis = np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]])
     turned = script._rotate(v, axis, np.pi / 2)
     assert np.allclose(turned, [[0.0, 0.0, 1.0]])
+
+
+def test_the_face_aim_saw_every_contact_in_its_own_frame_and_most_a_frame_ahead():
+    script = load_script()
+    controller = Controller.load(ROOT / "models/control/rh1/policy.pt").with_constraints(True, True)
+    kept, _ = script.contacts(controller, "kinematic", sessions=4, seed=11, balls=2)
+    assert len(kept["aim_when"]) == len(kept["normal"]) >= 3
+    # the aim's last probe is the frame played: a contact it did not see would be a probe that is not play
+    assert ((kept["aim_when"] >= 0) & (kept["aim_when"] < 1)).all()
+    foreseen = np.nan_to_num(kept["aim_when_before"], nan=-1.0)
+    assert ((foreseen < 0) | ((foreseen >= 1) & (foreseen < 2))).all(), "a frame ahead is the look-ahead's second frame"
+    assert (foreseen >= 1).mean() > 0.5
