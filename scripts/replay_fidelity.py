@@ -54,8 +54,8 @@ def main() -> None:
     forecasts = []  # (session, ball number in it, previous ball still coming, forecast hit, forecast in)
     obs = env.observe()
     for _ in range(env.max_episode_length):
-        coming = env.balls.state == INCOMING
-        before, launched = before_step(env, obs)
+        coming, launched = env.balls.state == INCOMING, env.balls_launched.copy()
+        before = None if after else before_step(env, obs)[0]  # built only where the replays start from it
         obs, *_ = env.step(controller.act(obs))
         envs, launches = new_launches(env, play_state(env, obs) if after else before, launched)
         if not len(envs):

@@ -144,9 +144,9 @@ def play_planned(env: TennisEnv, planner: SwingPlanner) -> None:
     """One session batch of `env` to its end, `planner` choosing each launched ball's offset."""
     obs = env.observe()
     for _ in range(env.max_episode_length):
-        launched = env.balls_launched.copy()
+        launched_before = env.balls_launched.copy()
         obs, *_ = env.step(planner.act(obs))
         planner.release(env.balls.state != INCOMING)
-        if (env.balls_launched > launched).any():
-            planner.plan(*new_launches(env, play_state(env, obs), launched), launched=True)
+        if (env.balls_launched > launched_before).any():
+            planner.plan(*new_launches(env, play_state(env, obs), launched_before), launched=True)
 
