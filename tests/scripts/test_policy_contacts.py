@@ -1,23 +1,12 @@
-import importlib.util
-from pathlib import Path
-
 import numpy as np
 
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import run_sessions
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("policy_contacts", ROOT / "scripts" / "policy_contacts.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.scripts import ROOT, load_script
 
 
 def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face():
-    script = load_script()
+    script = load_script("policy_contacts")
     controller = Controller.load(ROOT / "models/control/rh1/policy.pt")
     kept, _ = script.contacts(controller, "kinematic", sessions=16, seed=11, balls=2)
     shots, _ = run_sessions(controller, 16, 2, batch=16, seed=11, keep=0, progress=False)
@@ -32,14 +21,14 @@ def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face()
 
 
 def test_a_rotation_keeps_lengths_and_turns_by_its_angle():
-    script = load_script()
+    script = load_script("policy_contacts")
     v, axis = np.array([[0.0, 1.0, 0.0]]), np.array([[1.0, 0.0, 0.0]])
     turned = script._rotate(v, axis, np.pi / 2)
     assert np.allclose(turned, [[0.0, 0.0, 1.0]])
 
 
 def test_the_face_aim_saw_every_contact_in_its_own_frame_and_most_a_frame_ahead():
-    script = load_script()
+    script = load_script("policy_contacts")
     controller = Controller.load(ROOT / "models/control/rh1/policy.pt").with_constraints(True, True)
     kept, _ = script.contacts(controller, "kinematic", sessions=4, seed=11, balls=2)
     assert len(kept["aim_when"]) == len(kept["normal"]) >= 3

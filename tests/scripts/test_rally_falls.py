@@ -1,23 +1,14 @@
-import importlib.util
 import json
 import sys
 from pathlib import Path
 
 from tennislab.control.physics import SimulatedBody
 from tennislab.control.rally import Rally
-
-ROOT = Path(__file__).resolve().parents[2]
-
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("rally_falls", ROOT / "scripts" / "rally_falls.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+from tests.scripts import load_script
 
 
 def test_each_fall_the_rally_counts_is_noted_once_for_its_player(tiny_checkpoint, tmp_path, monkeypatch, capsys):
-    script = load_script()
+    script = load_script("rally_falls")
     out = tmp_path / "falls"
     # A fall distance this small has the bodies "fall" often; the planners' replays fall too but are not watched.
     argv = ["rally_falls.py", "--near", str(tiny_checkpoint), "--far", str(tiny_checkpoint), "--courts", "2", "--points", "1",
@@ -37,7 +28,7 @@ def test_each_fall_the_rally_counts_is_noted_once_for_its_player(tiny_checkpoint
 
 
 def test_it_asks_for_an_out_folder(monkeypatch, capsys):
-    script = load_script()
+    script = load_script("rally_falls")
     monkeypatch.setattr(sys, "argv", ["rally_falls.py", "--world", "physics"])
     assert script.main() == 2
     assert "--out" in capsys.readouterr().err
