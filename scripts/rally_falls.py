@@ -39,7 +39,7 @@ def _watched_step(body: SimulatedBody, target, lead=None):
         body.fall_distance_m = distance
     last = getattr(body, "last_target_root", None)
     body.last_target_root = target.root_pos.clone()
-    fallen = ((frame.positions - target.positions).norm(dim=-1).mean(-1) > distance).numpy()
+    fallen = body.left_behind(target)
     for world in np.flatnonzero(fallen):
         FALLS.append({"player": ("near", "far")[player], "court": int(world),
                       "root_drop_m": float(target.root_pos[world, 2] - frame.root_pos[world, 2]),

@@ -24,7 +24,7 @@ from tennislab.control.balls import INCOMING
 from tennislab.control.env import TennisEnv
 from tennislab.control.plan import TURN_WINDOW
 from tennislab.control.policy import Controller
-from tennislab.control.search import before_step, branch_noise, new_launches, play_branches, play_state
+from tennislab.control.search import branch_noise, new_launches, play_branches, play_state
 from tennislab.eval.protocol import protocol_task
 from tennislab.physics.launcher import LAUNCHERS
 
@@ -55,7 +55,7 @@ def main() -> None:
     obs = env.observe()
     for _ in range(env.max_episode_length):
         coming, launched = env.balls.state == INCOMING, env.balls_launched.copy()
-        before = None if after else before_step(env, obs)[0]  # built only where the replays start from it
+        before = None if after else play_state(env, obs)  # built only where the replays start from it
         obs, *_ = env.step(controller.act(obs))
         envs, launches = new_launches(env, play_state(env, obs) if after else before, launched)
         if not len(envs):

@@ -160,6 +160,10 @@ class SimulatedBody:
         centre[rows[keep]], quat[rows[keep]] = tried_centre[keep], tried_quat[keep]
         return centre, quat
 
+    def left_behind(self, target: CharacterFrame) -> np.ndarray:
+        """(N,) the fall test: bodies whose joints are on average farther than `fall_distance_m` from `target`'s."""
+        return (self.frame.positions - target.positions).norm(dim=-1).mean(-1).numpy() > self.fall_distance_m
+
     def step(self, target: CharacterFrame, lead: Lead | None = None) -> CharacterFrame:
         """One control step of physics toward `target`; the simulated frame (its phase is the
         target's). `lead`: the PD targets move `lead.gain` times the target's change from
@@ -176,8 +180,7 @@ class SimulatedBody:
         broken = unreadable | ~torch.isfinite(self.frame.features).all(1).numpy()
         self.unstable += int(broken.sum())
         if self.fall_distance_m is not None:
-            fallen = (self.frame.positions - target.positions).norm(dim=-1).mean(-1).numpy() > self.fall_distance_m
-            fallen &= ~broken
+            fallen = self.left_behind(target) & ~broken
             self.falls += int(fallen.sum())
             broken |= fallen
         if broken.any():

@@ -2,12 +2,13 @@ import numpy as np
 
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import run_sessions
-from tests.scripts import ROOT, load_script
+from tests.conftest import REPO
+from tests.scripts import load_script
 
 
 def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face():
     script = load_script("policy_contacts")
-    controller = Controller.load(ROOT / "models/control/rh1/policy.pt")
+    controller = Controller.load(REPO / "models/control/rh1/policy.pt")
     kept, _ = script.contacts(controller, "kinematic", sessions=16, seed=11, balls=2)
     shots, _ = run_sessions(controller, 16, 2, batch=16, seed=11, keep=0, progress=False)
     assert len(kept["normal"]) == int(shots["hit"].sum()) >= 3, "one row per hit of the same sessions"
@@ -29,7 +30,7 @@ def test_a_rotation_keeps_lengths_and_turns_by_its_angle():
 
 def test_the_face_aim_saw_every_contact_in_its_own_frame_and_most_a_frame_ahead():
     script = load_script("policy_contacts")
-    controller = Controller.load(ROOT / "models/control/rh1/policy.pt").with_constraints(True, True)
+    controller = Controller.load(REPO / "models/control/rh1/policy.pt").with_constraints(True, True)
     kept, _ = script.contacts(controller, "kinematic", sessions=4, seed=11, balls=2)
     assert len(kept["aim_when"]) == len(kept["normal"]) >= 3
     # the aim's last probe is the frame played: a contact it did not see would be a probe that is not play
