@@ -10,7 +10,11 @@ many of the returns the environment's bounce estimate put in. Then, with the sam
 (surface.sphere_impact, the head's restitution, friction and effective mass) and flight forecast
 the environment scores returns with, it counts the contacts that some face within 40 degrees of
 the one they had would have landed in (a 5-degree grid of tilts), and those that a roll of the
-face about the shaft alone would have.
+face about the shaft alone would have; and, of those, the contacts that such a face would have
+landed in with the asked spin (topspin or backspin, `balls.spin_sign` of the return), which eq. 9
+pays for. The head's vertical velocity at contact says why few can: topspin needs the head's path
+to rise above the face normal, and a face closed far enough for that on a head moving down
+through the ball sends the return into the net.
 
 It also solves each contact's own face (`face.solve_turns` on the exact contact state the
 environment keeps, `BallRound.contact`) and reports the turn still needed there: with the face aim
@@ -35,8 +39,9 @@ import numpy as np
 import torch
 
 from tennislab.control import face
+from tennislab.control.balls import forecast_returns, spin_sign
 from tennislab.control.env import TennisEnv
-from tennislab.control.face import return_shot, solve_turns
+from tennislab.control.face import returned_balls, solve_turns
 from tennislab.control.policy import Controller
 from tennislab.eval.protocol import protocol_task
 from tennislab.kinematics.rotations import axis_angle_to_quat, quat_apply, quat_to_matrix
@@ -85,7 +90,7 @@ def contacts(controller: Controller, world: str, sessions: int, seed: int, balls
     and where the face aim (if on) put it before this frame and before the one ahead (`AimWatch.take`)."""
     env = TennisEnv(controller.embedding, protocol_task(controller, sessions, balls, seed, world, launch=LAUNCHERS[launcher]))
     keep: dict[str, list] = {k: [] for k in ("ball_pos", "ball_vel", "ball_spin", "head_vel", "normal", "shaft", "target", "estimated_in",
-                                             "needed_turn_deg", "solved_in", "aim_when", "aim_when_before")}
+                                             "needed_turn_deg", "solved_in", "aim_when", "aim_when_before", "asked_topspin")}
     obs = env.observe()
     seen_before = np.full(env.num_envs, np.nan)
     with AimWatch(env.num_envs) as watch:
@@ -101,7 +106,8 @@ def contacts(controller: Controller, world: str, sessions: int, seed: int, balls
                 for name, value in (("ball_pos", pos[new]), ("ball_vel", vel[new]), ("ball_spin", spin[new]),
                                     ("head_vel", (frame.racket_centre[rows] - head_before[rows]).double().numpy() * env.fps),
                                     ("normal", axes[:, :, 2]), ("shaft", axes[:, :, 0]), ("target", env.target[new]),
-                                    ("estimated_in", env.balls.estimated_in[new]), ("aim_when", seen[new]),
+                                    ("estimated_in", env.balls.estimated_in[new]), ("asked_topspin", env.balls.shots["target_topspin"][new]),
+                                    ("aim_when", seen[new]),
                                     ("aim_when_before", seen_before[new])):
                     keep[name].append(value)
                 at = {key: value[new] for key, value in env.balls.contact.items()}
@@ -134,19 +140,24 @@ def main() -> None:
     normal = np.where((np.einsum("ij,ij->i", c["normal"], rel) < 0.0)[:, None], c["normal"], -c["normal"])
     head, flight = env.balls.head, env.balls.estimate_flight
 
-    def lands_in(normals: np.ndarray) -> np.ndarray:
-        return return_shot(c, normals, np.ones(m, int), head, flight).lands_in
+    def lands_in(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Whether each return off face `normals` lands in, and whether it lands in with the asked spin."""
+        vel, spin = returned_balls(c, normals, head, flight)
+        lands = forecast_returns(c["ball_pos"], vel, spin, flight, np.ones(m, int)).lands_in
+        return lands, lands & ((spin_sign(vel, spin) > 0) == c["asked_topspin"])
 
     shaft = c["shaft"] / np.linalg.norm(c["shaft"], axis=1, keepdims=True)
     across = np.cross(normal, shaft)
     across /= np.linalg.norm(across, axis=1, keepdims=True)
     tilts = np.radians(np.arange(-40, 41, 5))
-    by_roll, by_face = np.zeros(m, bool), np.zeros(m, bool)
+    by_roll, by_face, with_spin = np.zeros(m, bool), np.zeros(m, bool), np.zeros(m, bool)
     for a in tilts:
         rolled = _rotate(normal, shaft, a)
-        by_roll |= lands_in(rolled)
+        by_roll |= lands_in(rolled)[0]
         for b in tilts:
-            by_face |= lands_in(_rotate(rolled, across, b))
+            lands, asked = lands_in(_rotate(rolled, across, b))
+            by_face |= lands
+            with_spin |= asked
     cos_rel = -np.einsum("ij,ij->i", normal, rel) / np.linalg.norm(rel, axis=1)
     print(json.dumps({
         "checkpoint": str(args.checkpoint), "world": args.world, "launcher": args.launcher, "sessions": args.sessions, "seed": args.seed,
@@ -159,6 +170,9 @@ def main() -> None:
         "estimated_in": int(c["estimated_in"].sum()),
         "in_with_a_face_within_40_deg": int(by_face.sum()),
         "in_with_a_roll_about_the_shaft_within_40_deg": int(by_roll.sum()),
+        "asked_topspin": int(c["asked_topspin"].sum()),
+        "in_with_the_asked_spin_with_a_face_within_40_deg": int(with_spin.sum()),
+        "head_vertical_velocity_m_s": _quantiles(c["head_vel"][:, 2]),
         "solved_at_contact_in": int(c["solved_in"].sum()),
         "turn_still_needed_deg": _quantiles(c["needed_turn_deg"]),
         "turn_still_needed_where_solved_in_deg": _quantiles(c["needed_turn_deg"][c["solved_in"]]) if c["solved_in"].any() else None,

@@ -63,12 +63,18 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.maximum(np.linalg.norm(v, axis=-1, keepdims=True), 1e-12)
 
 
+def returned_balls(contact: dict[str, np.ndarray], normals: np.ndarray, head: RacketHead, flight: BallFlight) -> tuple[np.ndarray, np.ndarray]:
+    """The velocities and spins (M, 3) M contacts send their balls off with if the ball meets face
+    `normals` (M, 3) instead: the swept test's impact."""
+    vel, spin, _ = sphere_impact(contact["ball_vel"], contact["ball_spin"], normals, contact["head_vel"], head.restitution, head.friction,
+                                 0.0, flight.params, head.effective_mass_kg)
+    return vel, spin
+
+
 def return_shot(contact: dict[str, np.ndarray], normals: np.ndarray, side: np.ndarray, head: RacketHead, flight: BallFlight) -> ShotForecast:
     """Where the returns of M contacts go if the ball meets face `normals` (M, 3) instead: the
     swept test's impact and the environment's bounce estimate, in half `side` (M,; +1 far)."""
-    vel, spin, _ = sphere_impact(contact["ball_vel"], contact["ball_spin"], normals, contact["head_vel"], head.restitution, head.friction,
-                                 0.0, flight.params, head.effective_mass_kg)
-    return forecast_returns(contact["ball_pos"], vel, spin, flight, side)
+    return forecast_returns(contact["ball_pos"], *returned_balls(contact, normals, head, flight), flight, side)
 
 
 def _miss_score(points: np.ndarray, lands: np.ndarray, target: np.ndarray) -> np.ndarray:

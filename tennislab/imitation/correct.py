@@ -16,7 +16,9 @@ it (`retime_contacts`). Off by default: a controller pretrained on retimed label
 times as many balls with topspin but landed a third fewer in (480 protocol balls, README).
 
 Per clip we record the mean per-joint position error to the reference (MPJPE) and the falls; the
-dataset summary adds jitter and foot sliding before and after correction (the paper's Table 3 shape).
+dataset summary adds jitter and foot sliding before and after correction (the paper's Table 3 shape),
+and, where the clips label their own contacts, how far the simulated racket head is from the
+reference's at them and how fast each rises there (`racket_at_contacts`).
 """
 
 from __future__ import annotations
@@ -149,7 +151,7 @@ def retime_contacts(reference: MotionClip, corrected: MotionClip, max_lag: int =
     head's chord over the step that now ends on it (what `aim.with_met_contacts` means by it). A
     contact whose window leaves the clip, or whose move would land on another contact or an
     invalid frame, stays. Also the lags taken, one per contact moved or kept."""
-    grip = GRIPS.get(style_code(reference.handedness, reference.backhand), "eastern")
+    grip = _grip(reference)
     ref_vel = np.diff(racket_track(reference, grip)[0], axis=0)
     centre = racket_track(corrected, grip)[0]
     sim_vel = np.diff(centre, axis=0)
@@ -171,6 +173,33 @@ def retime_contacts(reference: MotionClip, corrected: MotionClip, max_lag: int =
         contacts.append(dataclasses.replace(c, frame=frame, position=position))
         lags.append(lag)
     return dataclasses.replace(corrected, contacts=contacts), lags
+
+
+def _grip(clip: MotionClip) -> str:
+    return GRIPS.get(style_code(clip.handedness, clip.backhand), "eastern")
+
+
+def racket_at_contacts(reference: MotionClip, corrected: MotionClip) -> np.ndarray:
+    """(K, 3) per own contact of `reference` whose step is valid in both clips: how far the
+    simulated racket head's chord midpoint over the step that ends on the contact frame (where the
+    controller's environment meets the ball) is from the reference's, in metres, and the head's
+    vertical velocity over that step in the reference and in the simulation (m/s; rising > 0,
+    which topspin needs). What a tennis swing needs tracked, where the mean joint error says little."""
+    grip = _grip(reference)
+    ref, sim = racket_track(reference, grip)[0], racket_track(corrected, grip)[0]
+    frames = np.array([c.frame for c in reference.contacts if c.own and 1 <= c.frame < len(ref)], dtype=int)
+    valid = reference.valid & corrected.valid
+    frames = frames[valid[frames - 1] & valid[frames]] if len(frames) else frames
+    mid_ref, mid_sim = 0.5 * (ref[frames - 1] + ref[frames]), 0.5 * (sim[frames - 1] + sim[frames])
+    rise = lambda head: (head[frames, 2] - head[frames - 1, 2]) * reference.fps
+    return np.stack([np.linalg.norm(mid_sim - mid_ref, axis=1), rise(ref), rise(sim)], axis=1)
+
+
+def _racket_summary(rows: np.ndarray) -> Optional[dict]:
+    if not len(rows):
+        return None
+    return {"contacts": len(rows), "head_distance_m": {"q50": float(np.median(rows[:, 0])), "q90": float(np.quantile(rows[:, 0], 0.9))},
+            "head_rise_m_s_median": {"reference": float(np.median(rows[:, 1])), "corrected": float(np.median(rows[:, 2]))}}
 
 
 def kept_runs(frames: np.ndarray, kept: np.ndarray) -> list[np.ndarray]:
@@ -227,6 +256,7 @@ def run(args: CorrectArgs) -> dict:
     finally:
         env.close()
     results = [_corrected_clip(clip, i, bank, tracked, args.policy) for i, clip in enumerate(clips)]
+    at_contacts = np.concatenate([racket_at_contacts(reference, corrected) for reference, (corrected, _) in zip(clips, results)])
     lags: list[int] = []
     if args.retime:
         retimed = [retime_contacts(reference, corrected, args.max_lag_frames) for reference, (corrected, _) in zip(clips, results)]
@@ -252,6 +282,7 @@ def run(args: CorrectArgs) -> dict:
         "falls_per_minute": float(tracked.falls.sum() / (len(tracked_frames) / bank.fps / 60.0)),
         "kept_fraction": float(np.concatenate([tracked.kept[sl] for sl in spans]).mean()),
         "cut_before_fall_s": args.cut_before_fall_s,
+        "racket_at_own_contacts": _racket_summary(at_contacts),
         "retimed_contacts": ({"contacts": len(lags), "lag_frames": {str(k): lags.count(k) for k in sorted(set(lags))}}
                              if args.retime else None),
         "before": _quality(before, bank.fps, trained_shape),

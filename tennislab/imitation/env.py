@@ -6,7 +6,9 @@ One control step (30 Hz) = one reference frame. Per step, batched over all envir
   force and torque in body-weight units, times `residual_scale` (annealable to zero);
 - reward, paper eq. 2-7 with the coded weights of facts.md: rotation, joint velocity, position and
   body rotation terms, the 2D keypoint term on frames with keypoints and a camera, and the power
-  penalty (fine-tuning); the tracking terms are normalised by their active weights, so a character
+  penalty (fine-tuning); beyond the paper, an optional racket term (the racket head's centre and
+  face, which a swing must bring onto the ball and which joint errors weigh as one body among
+  24); the tracking terms are normalised by their active weights, so a character
   that matches its reference exactly earns 1;
 - early termination when the mean joint position error exceeds `termination_distance_m`;
 - resets to a segment's first frame or to random frames (reference-state initialisation).
@@ -22,10 +24,11 @@ import torch
 
 from tennislab.errors import UserError
 from tennislab.humanoid.builder import HumanoidConfig, pd_gains
+from tennislab.humanoid.racket import dominant_wrist, racket_head_in_wrist
 from tennislab.humanoid.skeleton import NUM_JOINTS
 from tennislab.imitation.reference import ReferenceBank
 from tennislab.imitation.tracking import BodyState, PlayerControl, TargetFrame, observation
-from tennislab.kinematics.rotations import quat_geodesic
+from tennislab.kinematics.rotations import quat_apply, quat_geodesic
 from tennislab.sim.core import SimConfig
 from tennislab.sim.world import make_sim, standing_qpos
 from tennislab.video.ik import MAPPED_JOINTS
@@ -55,6 +58,11 @@ class RewardConfig:
     min_keypoint_confidence: float = 0.3
     power_weight: float = 0.0
     """coefficient of sum_j (qdot_j tau_j)^2 (W^2); 0 in pre-training, positive when fine-tuning"""
+    racket_weight: float = 0.0
+    """beyond the paper: the racket head's error (0: off, the paper's reward)"""
+    racket_scale: float = 10.0
+    """of d^2 = |head centre error|^2 + (RACKET_FACE_LEVER_M |face normal change|)^2, in m^2:
+    exp(-10 d^2) is 0.9 at 0.1 m off and 0.4 at 0.3 m"""
 
 
 @dataclasses.dataclass
@@ -90,6 +98,9 @@ class ImitationEnvConfig:
         if self.termination_distance_m <= 0:
             raise UserError("termination_distance_m must be positive")
 
+
+RACKET_FACE_LEVER_M = 0.3
+"""the racket term weighs a turn of the face like a shift of the head on this lever: 10 degrees ~ 5 cm"""
 
 POLICY_ENV_FIELDS = (
     "physics_hz", "termination_distance_m", "action_clip", "residual", "residual_scale",
@@ -132,6 +143,9 @@ class ImitationEnv:
         kp, kd = pd_gains(humanoid)
         self._kp, self._kd = torch.as_tensor(kp).float(), torch.as_tensor(kd).float()
         self._keypoint_joints = torch.as_tensor(MAPPED_JOINTS)
+        self._wrist = dominant_wrist(humanoid.handedness)
+        centre, normal, _ = racket_head_in_wrist(humanoid.racket, humanoid.handedness, humanoid.grip, bank.shape)
+        self._head_in_wrist = torch.as_tensor(np.stack([centre, normal])).float()
         self._has_keypoints = bank.has_keypoints
         self._generator = torch.Generator().manual_seed(cfg.seed)
         n = cfg.num_envs
@@ -220,6 +234,15 @@ class ImitationEnv:
         """(N,) mean joint position error (m) against the current reference frame (MPJPE)."""
         return (self.body_pos - self.bank.body_pos[self.frame]).norm(dim=-1).mean(dim=-1)
 
+    def racket_error(self) -> torch.Tensor:
+        """(N,) the racket term's d^2 (m^2) against the current reference frame."""
+        def head(body_pos: torch.Tensor, body_rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+            centre, normal = quat_apply(body_rot[:, self._wrist, None], self._head_in_wrist).unbind(1)
+            return body_pos[:, self._wrist] + centre, normal
+
+        (c, n), (c_ref, n_ref) = head(self.state.body_pos, self.state.body_rot), head(self.bank.body_pos[self.frame], self.bank.body_rot[self.frame])
+        return (c - c_ref).square().sum(-1) + RACKET_FACE_LEVER_M**2 * (n - n_ref).square().sum(-1)
+
     def _reward(self, target: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
         rc, bank, f, st = self.cfg.reward, self.bank, self.frame, self.state
         rot = quat_geodesic(st.local_rot, bank.local_rot[f]).square().mean(-1)
@@ -237,6 +260,10 @@ class ImitationEnv:
             + rc.position_weight * terms["position"] + rc.body_rotation_weight * terms["body_rotation"]
         )
         weight = torch.full_like(tracking, rc.rotation_weight + rc.velocity_weight + rc.position_weight + rc.body_rotation_weight)
+        if rc.racket_weight > 0:
+            terms["racket"] = torch.exp(-rc.racket_scale * self.racket_error())
+            tracking = tracking + rc.racket_weight * terms["racket"]
+            weight = weight + rc.racket_weight
         with_kp = self._has_keypoints[f]
         if rc.keypoint_weight > 0 and bool(with_kp.any()):
             terms["keypoint"] = torch.where(with_kp, self._keypoint_reward(f), torch.zeros_like(tracking))

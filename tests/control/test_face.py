@@ -2,8 +2,8 @@ import numpy as np
 import torch
 from scipy.spatial.transform import Rotation
 
-from tennislab.control.balls import CONTACT_KEYS, BallRound, swept_heads
-from tennislab.control.face import FaceAim, aim_faces, return_shot, solve_turns, sweep_ahead
+from tennislab.control.balls import CONTACT_KEYS, BallRound, spin_sign, swept_heads
+from tennislab.control.face import FaceAim, aim_faces, return_shot, returned_balls, solve_turns, sweep_ahead
 from tennislab.humanoid.racket import RacketConfig
 from tennislab.physics.forecast import forecast_shot
 from tennislab.physics.surface import sphere_impact
@@ -49,6 +49,16 @@ def test_the_solved_turn_of_the_racket_sends_the_return_onto_its_target():
     assert np.allclose(np.linalg.norm(shot.bounce_pos[:3, :2] - target[:3], axis=1), solved.error_m[:3], atol=1e-6)
     assert np.abs(solved.turn[:, 2]).max() < 1e-9, "no roll about the face normal: it would not change the face"
     assert (np.degrees(np.linalg.norm(solved.turn, axis=1)) <= 40.0 + 1e-6).all()
+
+
+def test_a_head_rising_through_the_ball_returns_topspin_and_one_falling_through_it_backspin():
+    contact = contacts([10.0, 10.0])
+    contact["head_vel"] = np.array([[0.0, 14.0, 8.0], [0.0, 14.0, -8.0]])
+    vel, spin = returned_balls(contact, contact["normal"], HEAD, FLIGHT)
+    assert (vel[:, 1] > 10.0).all(), "both go back toward the far court"
+    assert spin_sign(vel, spin).tolist() == [1.0, -1.0]
+    assert np.allclose(return_shot(contact, contact["normal"], np.ones(2, int), HEAD, FLIGHT).bounce_pos,
+                       bounce(contact, contact["normal"]).bounce_pos, equal_nan=True), "return_shot flies what returned_balls sends"
 
 
 FPS, SUBSTEPS = 30.0, 4

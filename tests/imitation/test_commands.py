@@ -79,6 +79,7 @@ def test_correct_writes_valid_corrected_clips(sway_data, policy, sway_clips):
     written = json.loads((out / SUMMARY_NAME).read_text())
     assert written["clips"] == 2 and written["frames"] == 38 + 25 and len(written["per_clip"]) == 2
     assert {"jitter_1e3_m_s3", "foot_sliding_cm"} <= set(written["before"]) and summary["mpjpe_m"] == written["mpjpe_m"]
+    assert written["racket_at_own_contacts"] is None, "the sway clips label no contacts"
     with pytest.raises(UserError):  # never into a non-empty folder
         correct(CorrectArgs(dataset=sway_data / "data", policy=policy / LATEST, out=out, num_envs=2, nthread=1))
 

@@ -6,6 +6,7 @@ import pytest
 import torch
 
 from tennislab.errors import UserError
+from tennislab.humanoid.skeleton import JOINT_INDEX
 from tennislab.imitation.env import ImitationEnv, ImitationEnvConfig, RewardConfig
 from tennislab.imitation.tracking import GRAVITY, heading_inverse
 from tennislab.imitation.reference import build_bank
@@ -89,6 +90,24 @@ def test_keypoint_term_scores_the_reprojection(sway_clips):
     perturb(env, 0.2)
     _, worse = env._reward(env.angles)
     assert (worse["keypoint"] < 0.9).all()
+    env.close()
+
+
+def test_the_racket_term_is_off_by_default_and_weighs_a_turned_wrist_as_the_joint_positions_do_not(sway_clips):
+    assert "racket" not in make_env(sway_clips)._reward(torch.zeros(6, 69))[1]
+    env = make_env(sway_clips, reward=RewardConfig(racket_weight=1.0))
+    reward, terms = env._reward(env.angles)
+    assert torch.allclose(terms["racket"], torch.ones(6), atol=1e-4) and torch.allclose(reward, torch.ones(6), atol=1e-4)
+    state = env.sim.get_state()
+    qpos = state.qpos.copy()
+    wrist = 3 * (JOINT_INDEX["R_Wrist"] - 1)
+    qpos[:, env.layout.hinge_qpos_adr[wrist:wrist + 3]] += 0.4  # the dominant wrist alone turned by about 40 degrees
+    env.sim.reset(np.ones(6, dtype=bool), qpos, state.qvel)
+    env._read_state()
+    _, turned = env._reward(env.angles)
+    assert (env.racket_error() > 0.2**2).all(), "the head sits half a metre out along the racket: a 40-degree turn moves it over 20 cm"
+    assert (turned["racket"] < 0.7).all()
+    assert (turned["position"] > 0.95).all(), "the joint positions barely see it: the hand is a few centimetres from the wrist"
     env.close()
 
 

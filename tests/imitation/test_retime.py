@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from tennislab.imitation.correct import retime_contacts
+from tennislab.imitation.correct import racket_at_contacts, retime_contacts
 from tennislab.motion.generator import generate_clips
 
 
@@ -45,3 +45,15 @@ def test_a_swing_on_time_keeps_its_contacts_and_a_move_onto_an_invalid_frame_is_
     retimed, lags = retime_contacts(swing, late)
     assert own_swings(retimed)[0].frame == first and lags[0] == 0
     assert own_swings(retimed)[1].frame == own_swings(swing)[1].frame + 2
+
+
+def test_the_racket_at_contacts_is_on_the_reference_when_on_time_and_off_it_and_falling_when_late(swing):
+    on_time = racket_at_contacts(swing, swing)
+    assert len(on_time) == len(own_swings(swing)) and np.allclose(on_time[:, 0], 0.0)
+    assert np.allclose(on_time[:, 1], on_time[:, 2]) and (on_time[:, 1] > 0).all(), "aimed swings rise through the ball"
+    late = racket_at_contacts(swing, delayed(swing, 2))
+    assert (late[:, 0] > 0.3).all(), "two frames late the head is a swing's stride from the meeting point"
+    assert np.allclose(late[:, 1], on_time[:, 1]) and (late[:, 2] < late[:, 1]).all()
+    gap = delayed(swing, 0)
+    gap.valid[own_swings(swing)[0].frame - 1] = False
+    assert len(racket_at_contacts(swing, gap)) == len(own_swings(swing)) - 1, "a contact whose step is invalid is left out"

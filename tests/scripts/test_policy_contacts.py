@@ -19,6 +19,9 @@ def test_every_contact_of_the_protocol_sessions_is_kept_with_its_head_and_face()
     # each contact's own face solved on the environment's exact contact state, within the solve's 40 degrees
     assert len(kept["needed_turn_deg"]) == len(kept["solved_in"]) == len(kept["normal"])
     assert ((kept["needed_turn_deg"] >= 0) & (kept["needed_turn_deg"] <= 40.0 + 1e-6)).all()
+    # the spin each contact's ball was asked for, as the shot table keeps it
+    assert kept["asked_topspin"].dtype == bool and len(kept["asked_topspin"]) == len(kept["normal"])
+    assert kept["asked_topspin"].sum() == int((shots["target_topspin"] & shots["hit"]).sum())
 
 
 def test_a_rotation_keeps_lengths_and_turns_by_its_angle():
