@@ -170,7 +170,7 @@ def test_policies_of_the_older_task_are_refused(tmp_path, trained):
         LowLevelTracker.load(tmp_path / "old.pt", HumanoidConfig(shape=env.bank.shape), env.layout)
 
 
-@pytest.mark.parametrize("folder", ["models/imitation", "models/imitation/two_stage"])
+@pytest.mark.parametrize("folder", ["models/imitation", "models/imitation/two_stage", "models/imitation/racket"])
 def test_shipped_trackers_load_and_drive_a_standing_player(folder):
     """Each shipped tracker loads for the default body, acts, and its manifest names it."""
     root = Path(__file__).resolve().parents[2] / folder
