@@ -189,7 +189,7 @@ def racket_at_contacts(reference: MotionClip, corrected: MotionClip) -> np.ndarr
     ref, sim = racket_track(reference, grip)[0], racket_track(corrected, grip)[0]
     frames = np.array([c.frame for c in reference.contacts if c.own and 1 <= c.frame < len(ref)], dtype=int)
     valid = reference.valid & corrected.valid
-    frames = frames[valid[frames - 1] & valid[frames]] if len(frames) else frames
+    frames = frames[valid[frames - 1] & valid[frames]]
     mid_ref, mid_sim = 0.5 * (ref[frames - 1] + ref[frames]), 0.5 * (sim[frames - 1] + sim[frames])
     rise = lambda head: (head[frames, 2] - head[frames - 1, 2]) * reference.fps
     return np.stack([np.linalg.norm(mid_sim - mid_ref, axis=1), rise(ref), rise(sim)], axis=1)

@@ -18,11 +18,11 @@ def make_env(clips, **cfg) -> ImitationEnv:
     return ImitationEnv(bank, ImitationEnvConfig(nthread=1, **{"num_envs": 6, **cfg}))
 
 
-def perturb(env: ImitationEnv, angle_rad: float) -> None:
-    """Add angle_rad to every hinge of every world, keeping the reference frame."""
+def perturb(env: ImitationEnv, angle_rad: float, hinges: slice = slice(None)) -> None:
+    """Add angle_rad to the `hinges` (all by default) of every world, keeping the reference frame."""
     state = env.sim.get_state()
     qpos = state.qpos.copy()
-    qpos[:, env.layout.hinge_qpos_adr] += angle_rad
+    qpos[:, env.layout.hinge_qpos_adr[hinges]] += angle_rad
     env.sim.reset(np.ones(env.num_envs, dtype=bool), qpos, state.qvel)
     env._read_state()
 
@@ -94,16 +94,14 @@ def test_keypoint_term_scores_the_reprojection(sway_clips):
 
 
 def test_the_racket_term_is_off_by_default_and_weighs_a_turned_wrist_as_the_joint_positions_do_not(sway_clips):
-    assert "racket" not in make_env(sway_clips)._reward(torch.zeros(6, 69))[1]
+    paper = make_env(sway_clips)
+    assert "racket" not in paper._reward(torch.zeros(6, 69))[1]
+    paper.close()
     env = make_env(sway_clips, reward=RewardConfig(racket_weight=1.0))
     reward, terms = env._reward(env.angles)
     assert torch.allclose(terms["racket"], torch.ones(6), atol=1e-4) and torch.allclose(reward, torch.ones(6), atol=1e-4)
-    state = env.sim.get_state()
-    qpos = state.qpos.copy()
     wrist = 3 * (JOINT_INDEX["R_Wrist"] - 1)
-    qpos[:, env.layout.hinge_qpos_adr[wrist:wrist + 3]] += 0.4  # the dominant wrist alone turned by about 40 degrees
-    env.sim.reset(np.ones(6, dtype=bool), qpos, state.qvel)
-    env._read_state()
+    perturb(env, 0.4, slice(wrist, wrist + 3))  # the dominant wrist alone turned by about 40 degrees
     _, turned = env._reward(env.angles)
     assert (env.racket_error() > 0.2**2).all(), "the head sits half a metre out along the racket: a 40-degree turn moves it over 20 cm"
     assert (turned["racket"] < 0.7).all()
