@@ -165,6 +165,33 @@ def racket_head_in_wrist(
     return frame.head_centre, frame.normal, frame.shaft
 
 
+@dataclasses.dataclass(frozen=True)
+class WristHead:
+    """The racket head seen from its dominant wrist body, fixed once: batched forward kinematics
+    output then gives the head in the world without rebuilding the grip (the hot paths call it
+    every control step)."""
+
+    wrist: int
+    in_wrist: "torch.Tensor"
+    """(3, 3) rows: head centre, face normal, shaft axis in the wrist's frame"""
+
+    @classmethod
+    def of(cls, racket: RacketConfig, handedness: Handedness, grip: Grip, shape: BodyShape = BodyShape()) -> "WristHead":
+        import torch
+
+        vectors = np.stack(racket_head_in_wrist(racket, handedness, grip, shape))
+        return cls(dominant_wrist(handedness), torch.as_tensor(vectors, dtype=torch.float32))
+
+    def world(self, positions: "torch.Tensor", world_rotations: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor", "torch.Tensor"]:
+        """Head centre, face normal and shaft axis (...,3) from positions (...,24,3) and world
+        rotations (...,24,4)."""
+        from tennislab.kinematics.rotations import quat_apply
+
+        p, q = positions[..., self.wrist, None, :], world_rotations[..., self.wrist, None, :]
+        centre, normal, axis = quat_apply(q, self.in_wrist.to(positions)).unbind(-2)
+        return p[..., 0, :] + centre, normal, axis
+
+
 def racket_head_world(
     positions: "torch.Tensor",
     world_rotations: "torch.Tensor",
@@ -175,14 +202,4 @@ def racket_head_world(
 ) -> tuple["torch.Tensor", "torch.Tensor", "torch.Tensor"]:
     """Head centre, face normal and shaft axis (...,3) in the world, from batched forward
     kinematics output (positions (...,24,3), world_rotations (...,24,4))."""
-    import torch
-
-    from tennislab.kinematics.rotations import quat_apply
-
-    wrist = dominant_wrist(handedness)
-    p, q = positions[..., wrist, :], world_rotations[..., wrist, :]
-    centre, normal, axis = (
-        torch.as_tensor(v, dtype=positions.dtype, device=positions.device)
-        for v in racket_head_in_wrist(racket, handedness, grip, shape)
-    )
-    return p + quat_apply(q, centre), quat_apply(q, normal), quat_apply(q, axis)
+    return WristHead.of(racket, handedness, grip, shape).world(positions, world_rotations)

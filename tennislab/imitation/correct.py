@@ -144,16 +144,25 @@ LAG_WINDOW = (-4, 2)
 """steps about a contact (the step that ends on it is 0) whose head velocities are lined up"""
 
 
-def retime_contacts(reference: MotionClip, corrected: MotionClip, max_lag: int = 4) -> tuple[MotionClip, list[int]]:
+def head_tracks(reference: MotionClip, corrected: MotionClip) -> tuple[np.ndarray, np.ndarray]:
+    """(T, 3) racket head centres of the reference and of its corrected clip, in the reference's
+    grip: computed once per clip for `retime_contacts` and `racket_at_contacts`."""
+    grip = _grip(reference)
+    return racket_track(reference, grip)[0], racket_track(corrected, grip)[0]
+
+
+def retime_contacts(
+    reference: MotionClip, corrected: MotionClip, max_lag: int = 4, heads: Optional[tuple[np.ndarray, np.ndarray]] = None
+) -> tuple[MotionClip, list[int]]:
     """`corrected` with each own contact moved by the lag L (0 to max_lag frames) at which the
     simulated racket head's velocity over the steps about it best matches the reference's
     (least squares over LAG_WINDOW), and its position, where known, set to the midpoint of the
     head's chord over the step that now ends on it (what `aim.with_met_contacts` means by it). A
     contact whose window leaves the clip, or whose move would land on another contact or an
-    invalid frame, stays. Also the lags taken, one per contact moved or kept."""
-    grip = _grip(reference)
-    ref_vel = np.diff(racket_track(reference, grip)[0], axis=0)
-    centre = racket_track(corrected, grip)[0]
+    invalid frame, stays. Also the lags taken, one per contact moved or kept. `heads`: the pair's
+    `head_tracks`, if already computed."""
+    ref_centre, centre = head_tracks(reference, corrected) if heads is None else heads
+    ref_vel = np.diff(ref_centre, axis=0)
     sim_vel = np.diff(centre, axis=0)
     steps = np.arange(LAG_WINDOW[0], LAG_WINDOW[1] + 1)
     taken = {c.frame for c in corrected.contacts}
@@ -179,14 +188,14 @@ def _grip(clip: MotionClip) -> str:
     return GRIPS.get(style_code(clip.handedness, clip.backhand), "eastern")
 
 
-def racket_at_contacts(reference: MotionClip, corrected: MotionClip) -> np.ndarray:
+def racket_at_contacts(reference: MotionClip, corrected: MotionClip, heads: Optional[tuple[np.ndarray, np.ndarray]] = None) -> np.ndarray:
     """(K, 3) per own contact of `reference` whose step is valid in both clips: how far the
     simulated racket head's chord midpoint over the step that ends on the contact frame (where the
     controller's environment meets the ball) is from the reference's, in metres, and the head's
     vertical velocity over that step in the reference and in the simulation (m/s; rising > 0,
-    which topspin needs). What a tennis swing needs tracked, where the mean joint error says little."""
-    grip = _grip(reference)
-    ref, sim = racket_track(reference, grip)[0], racket_track(corrected, grip)[0]
+    which topspin needs). What a tennis swing needs tracked, where the mean joint error says little.
+    `heads`: the pair's `head_tracks`, if already computed."""
+    ref, sim = head_tracks(reference, corrected) if heads is None else heads
     frames = np.array([c.frame for c in reference.contacts if c.own and 1 <= c.frame < len(ref)], dtype=int)
     valid = reference.valid & corrected.valid
     frames = frames[valid[frames - 1] & valid[frames]]
@@ -256,10 +265,11 @@ def run(args: CorrectArgs) -> dict:
     finally:
         env.close()
     results = [_corrected_clip(clip, i, bank, tracked, args.policy) for i, clip in enumerate(clips)]
-    at_contacts = np.concatenate([racket_at_contacts(reference, corrected) for reference, (corrected, _) in zip(clips, results)])
+    heads = [head_tracks(reference, corrected) for reference, (corrected, _) in zip(clips, results)]
+    at_contacts = np.concatenate([racket_at_contacts(ref, cor, h) for ref, (cor, _), h in zip(clips, results, heads)])
     lags: list[int] = []
     if args.retime:
-        retimed = [retime_contacts(reference, corrected, args.max_lag_frames) for reference, (corrected, _) in zip(clips, results)]
+        retimed = [retime_contacts(ref, cor, args.max_lag_frames, h) for ref, (cor, _), h in zip(clips, results, heads)]
         results = [(clip, row) for (clip, _), (_, row) in zip(retimed, results)]
         lags = [lag for _, clip_lags in retimed for lag in clip_lags]
     write_dataset(args.out, (clip for clip, _ in results), info={"corrected_from": str(args.dataset), "policy": str(args.policy)})

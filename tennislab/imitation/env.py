@@ -24,11 +24,11 @@ import torch
 
 from tennislab.errors import UserError
 from tennislab.humanoid.builder import HumanoidConfig, pd_gains
-from tennislab.humanoid.racket import dominant_wrist, racket_head_in_wrist
+from tennislab.humanoid.racket import WristHead
 from tennislab.humanoid.skeleton import NUM_JOINTS
 from tennislab.imitation.reference import ReferenceBank
 from tennislab.imitation.tracking import BodyState, PlayerControl, TargetFrame, observation
-from tennislab.kinematics.rotations import quat_apply, quat_geodesic
+from tennislab.kinematics.rotations import quat_geodesic
 from tennislab.sim.core import SimConfig
 from tennislab.sim.world import make_sim, standing_qpos
 from tennislab.video.ik import MAPPED_JOINTS
@@ -143,9 +143,7 @@ class ImitationEnv:
         kp, kd = pd_gains(humanoid)
         self._kp, self._kd = torch.as_tensor(kp).float(), torch.as_tensor(kd).float()
         self._keypoint_joints = torch.as_tensor(MAPPED_JOINTS)
-        self._wrist = dominant_wrist(humanoid.handedness)
-        centre, normal, _ = racket_head_in_wrist(humanoid.racket, humanoid.handedness, humanoid.grip, bank.shape)
-        self._head_in_wrist = torch.as_tensor(np.stack([centre, normal])).float()
+        self._racket_head = WristHead.of(humanoid.racket, humanoid.handedness, humanoid.grip, bank.shape)
         self._has_keypoints = bank.has_keypoints
         self._generator = torch.Generator().manual_seed(cfg.seed)
         n = cfg.num_envs
@@ -236,11 +234,8 @@ class ImitationEnv:
 
     def racket_error(self) -> torch.Tensor:
         """(N,) the racket term's d^2 (m^2) against the current reference frame."""
-        def head(body_pos: torch.Tensor, body_rot: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-            centre, normal = quat_apply(body_rot[:, self._wrist, None], self._head_in_wrist).unbind(1)
-            return body_pos[:, self._wrist] + centre, normal
-
-        (c, n), (c_ref, n_ref) = head(self.state.body_pos, self.state.body_rot), head(self.bank.body_pos[self.frame], self.bank.body_rot[self.frame])
+        (c, n, _), (c_ref, n_ref, _) = (self._racket_head.world(self.state.body_pos, self.state.body_rot),
+                                        self._racket_head.world(self.bank.body_pos[self.frame], self.bank.body_rot[self.frame]))
         return (c - c_ref).square().sum(-1) + RACKET_FACE_LEVER_M**2 * (n - n_ref).square().sum(-1)
 
     def _reward(self, target: torch.Tensor) -> tuple[torch.Tensor, dict[str, torch.Tensor]]:
