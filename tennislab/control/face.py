@@ -2,7 +2,7 @@
 
 Beyond the paper, for our budget. At the shipped rh1's contacts the face is a median 36 degrees
 off the ball's velocity relative to the head, and a face within 40 degrees of the one each contact
-had would have landed 59 of 104 returns in where 3 did (`scripts/policy_contacts.py`, README); the
+had would have landed 59 of 104 returns in where 3 did (`scripts/policy_contacts.py`, docs/RESULTS.md); the
 faces that land a contact in form a cone about 15 degrees wide. A racket turned about its head
 centre (`CharacterConfig.racket_turn`) keeps the head's path, so the contact stays where it was
 and only the face changes: a turn solved at a recorded contact is a label the policy can be cloned
@@ -184,7 +184,7 @@ overdamped, kd / kp = 0.1 s), so its PD targets lead the move threefold (about 0
 measured on the shipped rh1, 2026-12-22), and six passes correct what is left. On rh1's 720 physics
 protocol balls this aim hits 172 and lands 21 in, against 166 and 16 turning the target up to 90
 degrees with no lead (session 19): within chance. With the racket reach the lead is worth more: 108
-hits of 240 with it, 80 with session 19's no-lead aim (README)."""
+hits of 240 with it, 80 with session 19's no-lead aim (docs/RESULTS.md)."""
 
 
 def extrapolated_heads(c0: np.ndarray, q0: np.ndarray, c1: np.ndarray, q1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

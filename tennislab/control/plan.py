@@ -1,6 +1,6 @@
 """Play-time swing planning: the best of K imagined replays of each incoming ball.
 
-Beyond the paper. The policy's swings are mistimed by a frame or two (README, sessions 24-25),
+Beyond the paper. The policy's swings are mistimed by a frame or two (docs/RESULTS.md, sessions 24-25),
 and cloning cannot reproduce the precision a return needs (`control refine` finds the better
 swings but its fit loses most of them). Both worlds are deterministic, so a player can
 instead try its swing before it plays it, in the spirit of sampling-based character control

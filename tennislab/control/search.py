@@ -1,6 +1,6 @@
 """`tennislab control refine`: best-of-K branch search around the policy's own play, cloned back into it.
 
-Beyond the paper, for our budget. PPO's action noise undid the cloned timing (README), and
+Beyond the paper, for our budget. PPO's action noise undid the cloned timing (docs/RESULTS.md), and
 own-play relabelling (`pretrain --self-rounds`) only teaches the policy what it already does: a
 ball moved to meet each swing says nothing about reaching the ball that came. Both worlds are
 deterministic, so the policy's play can be branched instead. Each round:

@@ -13,7 +13,7 @@ face could return the launcher's typical ball in with topspin there, and the mot
 learns from those labels put contact at the bottom of the swing. With `retime`, each own contact
 is moved by the lag that best lines the simulated head's velocity up with the reference's around
 it (`retime_contacts`). Off by default: a controller pretrained on retimed labels returned three
-times as many balls with topspin but landed a third fewer in (480 protocol balls, README).
+times as many balls with topspin but landed a third fewer in (480 protocol balls, docs/RESULTS.md).
 
 Per clip we record the mean per-joint position error to the reference (MPJPE) and the falls; the
 dataset summary adds jitter and foot sliding before and after correction (the paper's Table 3 shape),
