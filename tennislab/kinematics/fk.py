@@ -26,6 +26,22 @@ from tennislab.kinematics.rotations import (
 Tensor = torch.Tensor
 
 
+def _depth_levels() -> tuple[list[torch.Tensor], torch.Tensor, torch.Tensor]:
+    """The skeleton's joints by depth (level 0: the pelvis), each joint's parent as an index into
+    the level above, and the permutation back from level order to joint order."""
+    depth = [0] * NUM_JOINTS
+    for j in range(1, NUM_JOINTS):
+        depth[j] = depth[PARENTS[j]] + 1
+    levels = [[j for j in range(NUM_JOINTS) if depth[j] == d] for d in range(max(depth) + 1)]
+    parent_in_level_above = [torch.tensor([levels[d - 1].index(PARENTS[j]) for j in levels[d]]) for d in range(1, len(levels))]
+    order = [j for level in levels for j in level]
+    return parent_in_level_above, torch.tensor([order.index(j) for j in range(NUM_JOINTS)]), torch.tensor(order)
+
+
+_PARENT_ABOVE, _TO_JOINT_ORDER, _LEVEL_ORDER = _depth_levels()
+_LEVEL_SIZES = [len(p) for p in _PARENT_ABOVE]
+
+
 def forward_kinematics(
     root_pos: Tensor, rotations: Tensor, offsets: Tensor | np.ndarray
 ) -> tuple[Tensor, Tensor]:
@@ -33,19 +49,24 @@ def forward_kinematics(
 
     root_pos (...,3): pelvis joint position; rotations (...,24,4): local (w,x,y,z) quaternions,
     normalised here; offsets (24,3): tennislab.humanoid.skeleton.joint_offsets(shape), or
-    (...,24,3) for per-sample shapes. The loop runs over the 24 joints, never over the batch.
+    (...,24,3) for per-sample shapes. The loop runs over the skeleton's 9 depth levels, each a
+    batched step for all its joints (the same arithmetic per joint as a joint-by-joint chain),
+    never over the batch: on the small batches of play, op overhead is what FK costs.
     """
     if rotations.shape[-2:] != (NUM_JOINTS, 4) or root_pos.shape[-1] != 3:
         raise ValueError(f"expected root_pos (...,3) and rotations (...,{NUM_JOINTS},4), got {tuple(root_pos.shape)} and {tuple(rotations.shape)}")
     offsets = torch.as_tensor(offsets, dtype=root_pos.dtype, device=root_pos.device)
     rotations = quat_normalize(rotations)
-    world_rot: list[Tensor] = [rotations[..., 0, :]]
-    world_pos: list[Tensor] = [root_pos]
-    for j in range(1, NUM_JOINTS):
-        parent = PARENTS[j]
-        world_pos.append(world_pos[parent] + quat_apply(world_rot[parent], offsets[..., j, :]))
-        world_rot.append(quat_multiply(world_rot[parent], rotations[..., j, :]))
-    return torch.stack(world_pos, dim=-2), torch.stack(world_rot, dim=-2)
+    local_rot = rotations.index_select(-2, _LEVEL_ORDER.to(rotations.device)).split([1] + _LEVEL_SIZES, dim=-2)
+    local_off = offsets.index_select(-2, _LEVEL_ORDER.to(offsets.device)).split([1] + _LEVEL_SIZES, dim=-2)
+    world_rot, world_pos = [local_rot[0]], [root_pos[..., None, :]]
+    for d, parent in enumerate(_PARENT_ABOVE, start=1):
+        parent = parent.to(rotations.device)
+        parent_rot = world_rot[-1].index_select(-2, parent)
+        world_pos.append(world_pos[-1].index_select(-2, parent) + quat_apply(parent_rot, local_off[d]))
+        world_rot.append(quat_multiply(parent_rot, local_rot[d]))
+    back = _TO_JOINT_ORDER.to(rotations.device)
+    return torch.cat(world_pos, dim=-2).index_select(-2, back), torch.cat(world_rot, dim=-2).index_select(-2, back)
 
 
 def joint_angles_to_rotations(root_quat: Tensor, angles: Tensor) -> Tensor:

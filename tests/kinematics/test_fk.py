@@ -43,6 +43,17 @@ def test_matches_a_per_joint_scipy_reference_for_a_batch():
         assert quat_geodesic(world.reshape(-1, NUM_JOINTS, 4)[b], expect).max() < 1e-9
 
 
+def test_gradients_flow_to_the_local_rotations_and_the_root():
+    """The pose solvers (motion.generator.poses, aim) differentiate through FK: the level-wise
+    chain must keep autograd's gradients equal to finite differences."""
+    offsets = joint_offsets(BodyShape())
+    root, rotations = _random_pose((2,))
+    root, rotations = root.double().requires_grad_(True), rotations.double().requires_grad_(True)
+    weights = torch.randn(2, NUM_JOINTS, 3, dtype=torch.float64, generator=torch.Generator().manual_seed(3))
+    loss = lambda r, q: (fk.forward_kinematics(r, q, offsets)[0] * weights).sum()
+    assert torch.autograd.gradcheck(loss, (root, rotations), eps=1e-6, atol=1e-6)
+
+
 def test_per_sample_offsets_and_float32():
     shapes = [BodyShape(), BodyShape(height_m=1.6, leg_scale=0.9)]
     offsets = torch.as_tensor(np.stack([joint_offsets(s) for s in shapes]), dtype=torch.float32)
