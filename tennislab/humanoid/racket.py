@@ -173,23 +173,24 @@ class WristHead:
 
     wrist: int
     in_wrist: "torch.Tensor"
-    """(3, 3) rows: head centre, face normal, shaft axis in the wrist's frame"""
+    """(3, 3) float64 rows: head centre, face normal, shaft axis in the wrist's frame (cast to the
+    poses' dtype on use, so float64 callers keep full precision)"""
 
     @classmethod
     def of(cls, racket: RacketConfig, handedness: Handedness, grip: Grip, shape: BodyShape = BodyShape()) -> "WristHead":
         import torch
 
         vectors = np.stack(racket_head_in_wrist(racket, handedness, grip, shape))
-        return cls(dominant_wrist(handedness), torch.as_tensor(vectors, dtype=torch.float32))
+        return cls(dominant_wrist(handedness), torch.as_tensor(vectors, dtype=torch.float64))
 
     def world(self, positions: "torch.Tensor", world_rotations: "torch.Tensor") -> tuple["torch.Tensor", "torch.Tensor", "torch.Tensor"]:
         """Head centre, face normal and shaft axis (...,3) from positions (...,24,3) and world
         rotations (...,24,4)."""
         from tennislab.kinematics.rotations import quat_apply
 
-        p, q = positions[..., self.wrist, None, :], world_rotations[..., self.wrist, None, :]
+        q = world_rotations[..., self.wrist, None, :]
         centre, normal, axis = quat_apply(q, self.in_wrist.to(positions)).unbind(-2)
-        return p[..., 0, :] + centre, normal, axis
+        return positions[..., self.wrist, :] + centre, normal, axis
 
 
 def racket_head_world(

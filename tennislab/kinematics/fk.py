@@ -49,8 +49,8 @@ def forward_kinematics(
 
     root_pos (...,3): pelvis joint position; rotations (...,24,4): local (w,x,y,z) quaternions,
     normalised here; offsets (24,3): tennislab.humanoid.skeleton.joint_offsets(shape), or
-    (...,24,3) for per-sample shapes. The loop runs over the skeleton's 9 depth levels, each a
-    batched step for all its joints (the same arithmetic per joint as a joint-by-joint chain),
+    (...,24,3) for per-sample shapes. The loop runs over the skeleton's 8 depth levels below the
+    pelvis, each a batched step for all its joints (the same arithmetic per joint as a joint-by-joint chain),
     never over the batch: on the small batches of play, op overhead is what FK costs.
     """
     if rotations.shape[-2:] != (NUM_JOINTS, 4) or root_pos.shape[-1] != 3:
