@@ -11,7 +11,8 @@ ranks them (`Branches.score`: by default where the return goes), and the best of
 the policy's actions until that ball is met or gone. With `rounds` above 1 the search goes on
 around its best offset (the cross-entropy method's narrowing, with one elite): each later round
 replays K offsets drawn about the best so far, with the noise narrowed, and keeps what beats it;
-by default only for the balls none of whose replays has landed in yet.
+for the balls none of whose replays has yet landed in within `settle_m` of the target (by default:
+landed in at all).
 
 The replays start where play was (`search.PlayState`: the observation, the MVAE rollout's state,
 the aims', what the eyes followed and, in the physics world, the simulated body's whole state,
@@ -28,6 +29,7 @@ forecast beside what happened.
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import numpy as np
 import torch
@@ -35,7 +37,7 @@ import torch
 from tennislab.control.balls import INCOMING
 from tennislab.control.env import TaskConfig, TennisEnv
 from tennislab.control.policy import Controller
-from tennislab.control.search import Launches, ScoreKind, branch_noise, new_launches, play_branches, play_state
+from tennislab.control.search import AimWeights, Launches, ScoreKind, branch_noise, new_launches, play_branches, play_state
 from tennislab.errors import UserError
 
 
@@ -54,12 +56,15 @@ class PlanConfig:
     `branches` offsets drawn around the best so far (its branch 0), with the noise narrowed"""
     narrowing: float = 0.5
     """each later round's noise as a fraction of the round's before"""
-    replay_landed: bool = False
-    """later rounds replay the balls whose best replay already lands in too (for a nearer bounce or
-    the asked spin); by default only the others, so a round costs little where most land"""
+    settle_m: Optional[float] = None
+    """later rounds replay each ball until its best replay lands in within this distance of the
+    target (0: every round replays every ball, for a nearer bounce or the asked spin); unset, until
+    it lands in at all, so a round costs little where most land"""
     score: ScoreKind = "aim"
     """how the replays rank (`search.Branches.score`): aim by in/out, distance to the target and
     spin; hit by eq. 9's bounce reward"""
+    aim_weights: AimWeights = AimWeights()
+    """the aim score's weights of the asked spin and of nearness to the target"""
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -69,6 +74,8 @@ class PlanConfig:
             raise UserError("plan noise levels must be zero or more")
         if self.rounds < 1 or not 0.0 < self.narrowing <= 1.0:
             raise UserError(f"plan rounds must be 1 or more and narrowing in (0, 1], got {self.rounds} and {self.narrowing}")
+        if self.settle_m is not None and not self.settle_m >= 0:
+            raise UserError(f"plan settle_m must be zero or more, got {self.settle_m}")
 
     @property
     def on(self) -> bool:
@@ -85,7 +92,7 @@ class PlanTally:
 
     def summary(self, cfg: PlanConfig) -> dict:
         rate = (lambda count: count / self.planned) if self.planned else (lambda count: None)
-        return {"branches": cfg.branches, "rounds": cfg.rounds, "score": cfg.score, "planned_balls": self.planned,
+        return {"branches": cfg.branches, "rounds": cfg.rounds, "settle_m": cfg.settle_m, "score": cfg.score, "planned_balls": self.planned,
                 "forecast_hit_rate": rate(self.forecast_hits), "forecast_in_rate": rate(self.forecast_in)}
 
 
@@ -114,22 +121,24 @@ class SwingPlanner:
             return
         g, k = len(envs), self.cfg.branches
         best, best_score = torch.zeros(g, self.held.shape[1]), np.full(g, -np.inf)
-        best_hit, best_in = np.zeros(g, bool), np.zeros(g, bool)
+        best_hit, best_in, best_error = np.zeros(g, bool), np.zeros(g, bool), np.full(g, np.inf)
         for round_ in range(self.cfg.rounds):
-            rows = np.flatnonzero(~best_in) if round_ and not self.cfg.replay_landed else np.arange(g)
+            settled = best_in & (best_error < self.cfg.settle_m) if self.cfg.settle_m is not None else best_in
+            rows = np.flatnonzero(~settled) if round_ else np.arange(g)
             if not len(rows):
                 break
             result = play_branches(self.controller.actor, self.controller.embedding, self.task, launches.take(rows) if round_ else launches, k,
                                    self.std * self.cfg.narrowing ** round_, self.generator, windowed=self.windowed,
                                    window=TURN_WINDOW, offset_from=0 if launched else 1, centre=best[torch.as_tensor(rows)] if round_ else None,
                                    launched=launched)
-            score = result.score(self.cfg.score).reshape(len(rows), k)
+            score = result.score(self.cfg.score, self.cfg.aim_weights).reshape(len(rows), k)
             top = score.argmax(1)  # ties go to the lower branch: the policy first, then the best so far
             chosen, top_score = np.arange(len(rows)) * k + top, score[np.arange(len(rows)), top]
             better = top_score > best_score[rows]
             won, chosen = rows[better], chosen[better]
             best[torch.as_tensor(won)] = result.offsets[torch.as_tensor(chosen)]
             best_score[won], best_hit[won], best_in[won] = top_score[better], result.hit[chosen], result.landed_in[chosen]
+            best_error[won] = result.bounce_error_m[chosen]
         self.held[torch.as_tensor(envs)] = best
         self.tally.planned += g
         self.tally.forecast_hits += int(best_hit.sum())

@@ -153,8 +153,24 @@ class RefineArgs:
             raise UserError(f"held_out_fraction must be in [0, 1), got {self.held_out_fraction}")
 
 
-AIM_ERROR_SCALE_M = 5.0
-"""the aim score's return at this distance from its target counts half as near as one on it"""
+@dataclasses.dataclass(frozen=True)
+class AimWeights:
+    """How the aim score (`Branches.score`) weighs a return that lands in: 1 for landing in, plus
+    `spin` with the asked spin, plus `closeness` / (1 + error / `error_scale_m`) for its nearness to
+    the target. The defaults put the asked spin before nearness (a return with the asked spin
+    outranks one without it wherever each lands); a larger `closeness` or a smaller `error_scale_m`
+    trades spin for the bounce error the protocol reports."""
+
+    spin: float = 0.5
+    """the bonus of a return in with the asked spin"""
+    closeness: float = 0.5
+    """the weight of nearness to the target, in (0, closeness]"""
+    error_scale_m: float = 5.0
+    """a return at this distance from its target counts half as near as one on it"""
+
+    def __post_init__(self) -> None:
+        if min(self.spin, self.closeness) < 0 or not self.error_scale_m > 0:
+            raise UserError(f"aim weights must be zero or more and the error scale positive, got {self}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -296,15 +312,15 @@ class Branches:
     contact: dict[str, np.ndarray]  # `BallRound.contact` of each play's contact (NaN rows: none)
     target: np.ndarray      # (N, 2) the asked bounce point
 
-    def score(self, kind: ScoreKind = "hit") -> np.ndarray:
+    def score(self, kind: ScoreKind = "hit", weights: AimWeights = AimWeights()) -> np.ndarray:
         """(N,) a hit beats any miss and misses rank by how near the racket came. Hits rank by eq. 9
-        (kind hit: 1 + r_ball in [1, 2]) or by where they go (aim: 1 + in + 0.5 in and the asked
-        spin + 0.5 / (1 + error / 5 m), in [1, 3])."""
+        (kind hit: 1 + r_ball in [1, 2]) or by where they go (aim, with the default `weights`:
+        1 + in + 0.5 in and the asked spin + 0.5 / (1 + error / 5 m), in [1, 3])."""
         if kind == "hit":
             hit_score = 1.0 + self.ball_reward
         else:
-            closeness = 1.0 / (1.0 + self.bounce_error_m / AIM_ERROR_SCALE_M)
-            hit_score = 1.0 + self.landed_in + 0.5 * (self.landed_in & self.right_spin) + 0.5 * closeness
+            closeness = 1.0 / (1.0 + self.bounce_error_m / weights.error_scale_m)
+            hit_score = 1.0 + self.landed_in + weights.spin * (self.landed_in & self.right_spin) + weights.closeness * closeness
         return np.where(self.hit, hit_score, -self.closest_m)
 
 

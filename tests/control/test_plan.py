@@ -108,7 +108,7 @@ def test_later_rounds_search_around_the_best_offset_of_the_balls_not_yet_in_and_
 def test_later_rounds_can_replay_the_balls_already_in(tiny, monkeypatch):
     task = protocol_task(tiny, num_envs=3, balls=1, seed=5)
     launches, _ = own_launches(tiny.actor, tiny.embedding, task)
-    planner = SwingPlanner(tiny, task, PlanConfig(branches=2, rounds=3, replay_landed=True))
+    planner = SwingPlanner(tiny, task, PlanConfig(branches=2, rounds=3, settle_m=0.0))
     planner.held = torch.zeros(3, 2)
     balls = []
 
@@ -120,6 +120,31 @@ def test_later_rounds_can_replay_the_balls_already_in(tiny, monkeypatch):
     monkeypatch.setattr(plan_module, "play_branches", all_in)
     planner.plan(np.arange(3), launches.take(np.arange(3)))
     assert balls == [3, 3, 3]
+
+
+def test_later_rounds_replay_a_ball_until_it_lands_within_the_settling_distance(tiny, monkeypatch):
+    task = protocol_task(tiny, num_envs=2, balls=1, seed=5)
+    launches, _ = own_launches(tiny.actor, tiny.embedding, task)
+    balls = []
+
+    def in_at_1_and_3_m(actor, embedding, task, launches, branches, std, generator, **kwargs):
+        balls.append(len(launches))
+        n = 2 * len(launches)
+        return synthetic_branches(hit=[True] * n, hit_step=[3] * n, ball_reward=[0.0] * n, closest=[0] * n, landed_in=[True] * n,
+                                  bounce_error=([1.0, 1.0, 3.0, 3.0] if n == 4 else [3.0] * n))
+
+    monkeypatch.setattr(plan_module, "play_branches", in_at_1_and_3_m)
+    for settle_m, replayed in ((None, [2]), (2.0, [2, 1, 1]), (0.5, [2, 2, 2])):
+        balls.clear()
+        planner = SwingPlanner(tiny, task, PlanConfig(branches=2, rounds=3, settle_m=settle_m))
+        planner.held = torch.zeros(2, 2)
+        planner.plan(np.arange(2), launches.take(np.arange(2)))
+        assert balls == replayed, (settle_m, balls)
+
+
+def test_the_plan_config_refuses_a_negative_settling_distance():
+    with pytest.raises(UserError, match="settle_m"):
+        PlanConfig(branches=2, settle_m=-1.0)
 
 
 def test_a_replay_search_can_centre_on_an_offset(tiny):

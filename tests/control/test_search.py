@@ -8,7 +8,7 @@ from tennislab.control.balls import CONTACT_KEYS
 from tennislab.control.demos import LabelledStates, Played
 from tennislab.control.env import observation_size
 from tennislab.control.policy import Controller
-from tennislab.control.search import (Branches, RefineArgs, centred_ranks, face_labels, gradient_labels, own_launches, play_branches,
+from tennislab.control.search import (AimWeights, Branches, RefineArgs, centred_ranks, face_labels, gradient_labels, own_launches, play_branches,
                                       run, select, with_anchor)
 from tennislab.errors import UserError
 from tennislab.eval.protocol import protocol_task
@@ -89,6 +89,19 @@ def test_the_aim_score_ranks_returns_by_where_they_go_and_eq9_cannot_tell_them_a
     move_aim = gradient_labels(result, branches=7, step=1.0, tail_frames=0, score_kind="aim")[2]
     assert abs(move_hit[0, 0]) < 1e-6, "under eq. 9 the never-bouncing and the landing-in returns tie"
     assert move_aim[0, 0] > 0.1, "the aim score moves toward the return that lands in"
+
+
+def test_aim_weights_can_put_nearness_before_the_asked_spin():
+    # in with the asked spin 6 m from the target; in with the other spin 1 m from it; out 0.5 m from it
+    result = synthetic_branches(hit=[True] * 3, hit_step=[4] * 3, ball_reward=[0.0] * 3, closest=[0] * 3, landed_in=[True, True, False],
+                                bounce_error=[6.0, 1.0, 0.5], right_spin=[True, False, True])
+    spin_first = result.score("aim")
+    assert spin_first[0] > spin_first[1] > spin_first[2]
+    near_first = result.score("aim", AimWeights(spin=0.25, closeness=1.0, error_scale_m=2.0))
+    assert near_first[1] > near_first[0] > near_first[2], "landing in still comes first"
+    assert np.isclose(near_first[1], 2.0 + 1.0 / 1.5)
+    with pytest.raises(UserError, match="aim weights"):
+        AimWeights(error_scale_m=0.0)
 
 
 def test_an_anchor_is_drawn_in_proportion_to_the_kept_rows_and_leaves_them_as_they_were():
