@@ -164,7 +164,7 @@ class AimWeights:
     spin: float = 0.5
     """the bonus of a return in with the asked spin"""
     closeness: float = 0.5
-    """the weight of nearness to the target, in (0, closeness]"""
+    """the weight of nearness to the target (its term lies in (0, closeness])"""
     error_scale_m: float = 5.0
     """a return at this distance from its target counts half as near as one on it"""
 
