@@ -20,7 +20,7 @@ import torch
 from tennislab.court.geometry import in_singles
 from tennislab.eval.record import ShotTable
 from tennislab.kinematics.rotations import quat_slerp
-from tennislab.physics.forecast import ShotForecast, forecast_shot
+from tennislab.physics.forecast import ESTIMATE_HZ, ShotForecast, forecast_shot
 from tennislab.physics.racket import RacketHead, RacketHit, swept_racket_hit
 from tennislab.physics.world import BOUNCE, BallFlight
 
@@ -55,11 +55,6 @@ def spin_rps(vel: np.ndarray, spin: np.ndarray) -> np.ndarray:
     horizontal = vel[:, :2] / np.maximum(np.linalg.norm(vel[:, :2], axis=1, keepdims=True), 1e-9)
     axis = np.stack([-horizontal[:, 1], horizontal[:, 0]], axis=1)
     return np.einsum("ij,ij->i", spin[:, :2], axis) / (2.0 * np.pi)
-
-
-ESTIMATE_HZ = 120.0
-"""RK4 rate of the bounce estimate at contact: within 1e-9 m of 1 kHz over a groundstroke's flight
-(tennislab.sim.world.ball_flight), for a ninth of the cost"""
 
 
 def forecast_returns(pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, flight: BallFlight, side: np.ndarray) -> ShotForecast:

@@ -16,7 +16,7 @@ import numpy as np
 
 from tennislab import benchmark
 from tennislab.errors import UserError
-from tennislab.physics.forecast import RollingForecast, forecast_positions, forecast_shot
+from tennislab.physics.forecast import ESTIMATE_HZ, RollingForecast, forecast_positions, forecast_shot
 from tennislab.physics.racket import swept_racket_hit
 from tennislab.physics.world import BallFlight
 
@@ -66,6 +66,7 @@ def ball(args: BenchBallArgs) -> None:
     pos, vel, spin = _incoming(n, args.seed)
     flight = BallFlight()
     coarse = dataclasses.replace(flight, substep_hz=240.0)
+    estimate = dataclasses.replace(flight, substep_hz=ESTIMATE_HZ)
     rolling = RollingForecast(flight, n)
     rolling.reset(np.ones(n, bool), pos, vel, spin)
     groups = {
@@ -84,6 +85,8 @@ def ball(args: BenchBallArgs) -> None:
                     lambda: forecast_positions(pos, vel, spin, coarse), n),
                 "RollingForecast.advance (one frame), 1 kHz substeps": (rolling.advance, n),
                 "forecast_shot to the first bounce, 1 kHz substeps": (lambda: forecast_shot(pos, vel, spin, flight), n),
+                f"forecast_shot to the first bounce, {ESTIMATE_HZ:g} Hz substeps (the control task's estimates)": (
+                    lambda: forecast_shot(pos, vel, spin, estimate), n),
             },
             "balls",
         ),
@@ -98,7 +101,12 @@ def ball(args: BenchBallArgs) -> None:
     }
     # What the cheaper forecast costs in accuracy, measured on the same balls.
     deviation = np.abs(forecast_positions(pos, vel, spin, coarse) - forecast_positions(pos, vel, spin, flight)).max()
-    extras = {"forecast": {"max_deviation_240hz_vs_1khz_m": float(deviation)}}
+    exact, coarse_shot = forecast_shot(pos, vel, spin, flight), forecast_shot(pos, vel, spin, estimate)
+    clean = exact.bounced & ~exact.hit_net
+    bounce_gap = np.linalg.norm(coarse_shot.bounce_pos[clean] - exact.bounce_pos[clean], axis=1)
+    extras = {"forecast": {"max_deviation_240hz_vs_1khz_m": float(deviation),
+                           "max_bounce_gap_estimate_vs_1khz_m": float(bounce_gap.max(initial=0.0)),
+                           "lands_in_disagreements_estimate_vs_1khz": int((coarse_shot.lands_in != exact.lands_in).sum())}}
     results = {}
     for name, (candidates, unit) in groups.items():
         timings = benchmark.compare(candidates, unit=unit, rounds=args.rounds)

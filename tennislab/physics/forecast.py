@@ -21,6 +21,14 @@ from tennislab.physics.world import BOUNCE, NET, BallFlight
 
 _CROSSING_BISECTIONS = 40
 
+ESTIMATE_HZ = 40.0
+"""RK4 rate of the control task's bounce estimates (at contact, at a handoff, in the face aim's
+searches). Over 4000 returns of 8-45 m/s with up to 120 rev/s of spin, those that miss the net
+bounce a median 3e-8 m (99 %: 2e-6 m, worst 9 mm) from the 1 kHz flight's point
+(tennislab.sim.world.ball_flight) and none lands in or out differently, for a 25th of the
+substeps. 120 Hz, the rate until session 36 (median 4e-10 m, worst 4 mm), took 2.5 times as long
+on that batch."""
+
 
 def forecast_positions(
     pos: np.ndarray, vel: np.ndarray, spin: np.ndarray, flight: BallFlight, frames: int = 10, rate_hz: float = 30.0

@@ -1,10 +1,12 @@
 import numpy as np
 import pytest
 
-from tennislab.control.balls import HIT, IDLE, INCOMING, MISSED, BallRound, BallRules, spin_rps, spin_sign
+from tennislab.control.balls import HIT, IDLE, INCOMING, MISSED, BallRound, BallRules, forecast_returns, spin_rps, spin_sign
+from tennislab.physics.forecast import ESTIMATE_HZ
 from tennislab.physics.launcher import sample_launches
 from tennislab.physics.racket import RacketHead
 from tennislab.physics.world import BallFlight
+from tennislab.sim.world import ball_flight
 
 DT = 1.0 / 360.0
 FACE_TO_NET = np.array([[np.sqrt(0.5), np.sqrt(0.5), 0.0, 0.0]])
@@ -107,3 +109,30 @@ def test_a_return_still_in_the_air_at_the_next_launch_is_scored_where_it_lands()
     assert len(flown) == 1 and np.isfinite(flown["bounce"][0]).all()
     assert np.allclose(flown["bounce"][0], landed["bounce"][0], atol=0.05), "where the return came down when it flew on"
     assert flown["bounce_in"][0] == landed["bounce_in"][0]
+
+
+def test_the_bounce_estimate_rate_lands_returns_where_the_simulations_flight_does():
+    """ESTIMATE_HZ trades substeps for accuracy: the returns it judges must bounce where the 1 kHz
+    flight puts them (well under the 1 cm a target's error is read to) and on the same side of
+    every line; a rate too coarse for fast, heavily spun returns fails this."""
+    rng = np.random.default_rng(7)
+    n = 600
+    speed, elev, az = rng.uniform(8, 45, n), np.radians(rng.uniform(-8, 35, n)), np.radians(rng.uniform(-20, 20, n))
+    vel = np.stack([speed * np.cos(elev) * np.sin(az), speed * np.cos(elev) * np.cos(az), speed * np.sin(elev)], 1)
+    pos = np.stack([rng.uniform(-5, 5, n), rng.uniform(-14, -6, n), rng.uniform(0.2, 2.8, n)], 1)
+    axis = rng.normal(size=(n, 3))
+    spin = axis / np.linalg.norm(axis, axis=1, keepdims=True) * rng.uniform(0, 2 * np.pi * 100, n)[:, None]
+    fine = ball_flight("hard", 1000.0)
+    balls = BallRound(n, fine, RacketHead())
+    side = np.ones(n, int)
+    exact = forecast_returns(pos, vel, spin, fine, side)
+    estimate = forecast_returns(pos, vel, spin, balls.estimate_flight, side)
+    assert balls.estimate_flight.substep_hz == ESTIMATE_HZ
+    np.testing.assert_array_equal(estimate.bounced, exact.bounced)
+    np.testing.assert_array_equal(estimate.lands_in, exact.lands_in)
+    np.testing.assert_array_equal(estimate.hit_net, exact.hit_net)
+    clean = exact.bounced & ~exact.hit_net
+    assert clean.sum() > n // 2
+    error = np.linalg.norm(estimate.bounce_pos[clean] - exact.bounce_pos[clean], axis=1)
+    assert np.median(error) < 1e-5 and error.max() < 0.01
+    np.testing.assert_allclose(estimate.net_clearance[clean], exact.net_clearance[clean], atol=1e-3)
