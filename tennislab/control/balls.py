@@ -115,6 +115,8 @@ class BallRound:
         """rallies: the hitter's shot, until its first bounce"""
         self.finished: list[ShotTable] = []
         self.frame = np.zeros(n, int)
+        self._free_flights: dict = {}
+        """`_free_flight`'s memo: the balls' state it was flown from, and its flights by length"""
 
     @property
     def in_play(self) -> np.ndarray:
@@ -268,34 +270,47 @@ class BallRound:
         contact = {key: np.full_like(value, np.nan) for key, value in self.contact.items()}
         will_hit = np.zeros(self.n, bool)
         when = np.full(self.n, np.nan)
-        rows = np.flatnonzero(self.state == INCOMING)
-        pos, vel, spin = self.pos[rows], self.vel[rows], self.spin[rows]
+        rows, pos, vel, spin = self._free_flight(len(centres) - 1, dt)
+        left = np.arange(len(rows))
         for i in range(len(centres) - 1):
-            if not len(rows):
+            if not len(left):
                 break
-            p1, v1, w1, _ = self.flight.step(pos, vel, spin, dt)
-            got, hit = self._touch(rows, pos, vel, p1, v1, spin, (centres[i], quats[i]), (centres[i + 1], quats[i + 1]), dt)
+            got, hit = self._touch(rows[left], pos[i, left], vel[i, left], pos[i + 1, left], vel[i + 1, left], spin[i, left],
+                                   (centres[i], quats[i]), (centres[i + 1], quats[i + 1]), dt)
             if len(got):
-                will_hit[rows[got]] = True
-                when[rows[got]] = (i + hit.time_fraction) / (len(centres) - 1)
-                for key, value in _contact_of(hit, spin[got]).items():
-                    contact[key][rows[got]] = value
-            left = np.ones(len(rows), bool)
-            left[got] = False
-            rows, pos, vel, spin = rows[left], p1[left], v1[left], w1[left]
+                hitters = rows[left[got]]
+                will_hit[hitters] = True
+                when[hitters] = (i + hit.time_fraction) / (len(centres) - 1)
+                for key, value in _contact_of(hit, spin[i, left[got]]).items():
+                    contact[key][hitters] = value
+                left = np.delete(left, got)
         return will_hit, contact, when
 
     def path(self, steps: int, dt: float) -> np.ndarray:
         """(steps + 1, N, 3) where the incoming balls fly over the next `steps` substeps if nothing
         meets them (NaN rows: no incoming ball), changing nothing: what the racket reach aims at."""
         out = np.full((steps + 1, self.n, 3), np.nan)
-        rows = np.flatnonzero(self.state == INCOMING)
-        pos, vel, spin = self.pos[rows], self.vel[rows], self.spin[rows]
-        out[0, rows] = pos
-        for i in range(steps):
-            pos, vel, spin, _ = self.flight.step(pos, vel, spin, dt)
-            out[i + 1, rows] = pos
+        rows, pos, _, _ = self._free_flight(steps, dt)
+        out[:, rows] = pos
         return out
+
+    def _free_flight(self, steps: int, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The incoming balls' rows and their states (steps + 1, len(rows), 3: pos, vel, spin) over
+        the next `steps` substeps if nothing meets them. The face aim and the reach probe one
+        frame's flight many times over (each turn of the racket they try), so it is flown once
+        per state of the balls and kept."""
+        state = (self.state.tobytes(), self.pos.tobytes(), self.vel.tobytes(), self.spin.tobytes())
+        if self._free_flights.get("state") != state:
+            self._free_flights = {"state": state}
+        key = (steps, dt)
+        if key not in self._free_flights:
+            rows = np.flatnonzero(self.state == INCOMING)
+            pos, vel, spin = (np.empty((steps + 1, len(rows), 3)) for _ in range(3))
+            pos[0], vel[0], spin[0] = self.pos[rows], self.vel[rows], self.spin[rows]
+            for i in range(steps):
+                pos[i + 1], vel[i + 1], spin[i + 1], _ = self.flight.step(pos[i], vel[i], spin[i], dt)
+            self._free_flights[key] = (rows, pos, vel, spin)
+        return self._free_flights[key]
 
     def fly_frame(self, centres: np.ndarray, quats: np.ndarray, dt: float, root_xy: np.ndarray, stroke: np.ndarray) -> np.ndarray:
         """One control frame: a physics step between each consecutive pair of the head poses

@@ -172,20 +172,24 @@ def swept_racket_hit(
     )
     n = len(p0)
     path = HermitePath.between(p0, v0, p1, v1, dt)
-    motion = _HeadMotion(c0, head_quat0, c1, head_quat1)
-    s_hit = _first_touch(path, motion, head, params.radius_m)
-
     result = RacketHit(
         hit=np.zeros(n, bool), time_fraction=np.full(n, np.nan), pos=p1.copy(), vel=v1.copy(), spin=spin.copy(),
         contact_point=np.full((n, 3), np.nan), impulse=np.zeros((n, 3)), ball_pos_in=np.full((n, 3), np.nan),
         ball_vel_in=np.full((n, 3), np.nan), normal=np.full((n, 3), np.nan), head_vel=np.full((n, 3), np.nan),
         head_quat=np.full((n, 4), np.nan),
     )
-    touched = np.nonzero(~np.isnan(s_hit))[0]
-    if not len(touched):
+    # The broad phase needs only the head's centre: its orientations (quaternion work, costly on
+    # play's small batches) are made for the balls that could reach it within the step.
+    reach = _within_reach(path, c0, c1 - c0, head, params.radius_m)
+    if not len(reach):
         return result
-    s = s_hit[touched]
-    sub_path, sub_motion = path.subset(touched), motion.subset(touched)
+    motion = _HeadMotion(c0[reach], np.asarray(head_quat0)[reach], c1[reach], np.asarray(head_quat1)[reach])
+    s_hit = _first_touch(path.subset(reach), motion, head, params.radius_m)
+    touching = np.nonzero(~np.isnan(s_hit))[0]
+    if not len(touching):
+        return result
+    touched, s = reach[touching], s_hit[touching]
+    sub_path, sub_motion = path.subset(touched), motion.subset(touching)
     pos_c, vel_c, spin_c = sub_path.at(s), sub_path.velocity(s), spin[touched]
     centre = sub_motion.centre(s)
     local = sub_motion.to_local(s, pos_c - centre)
@@ -211,8 +215,26 @@ def swept_racket_hit(
     return result
 
 
+def _relative_path(path: HermitePath, c0: np.ndarray, dc: np.ndarray) -> HermitePath:
+    """The ball's centre minus the head's (which moves linearly over the step): a cubic too."""
+    rel_coef = path.coef.copy()
+    rel_coef[:, 0] -= c0
+    rel_coef[:, 1] -= dc
+    return HermitePath(rel_coef, path.h)
+
+
+def _within_reach(path: HermitePath, c0: np.ndarray, dc: np.ndarray, head: RacketHead, ball_radius: float) -> np.ndarray:
+    """Indices of the balls whose centre can come within the head's bounding sphere this step:
+    the centres cannot close by more than the relative path's speed bound."""
+    relative = _relative_path(path, c0, dc)
+    bounding = math.hypot(head.radius_m, 0.5 * head.thickness_m) + ball_radius
+    start_distance = np.linalg.norm(relative.coef[:, 0], axis=1)
+    return np.nonzero(start_distance - relative.speed_bound() <= bounding + head.contact_tolerance_m)[0]
+
+
 def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_radius: float) -> np.ndarray:
-    """Fraction (N,) of the step at which each ball first touches its head, NaN if it does not.
+    """Fraction (N,) of the step at which each ball (past `_within_reach`) first touches its
+    head, NaN if it does not.
 
     Conservative advancement: with L a bound on |d gap / ds| over the rest of the step, no
     contact can occur within gap / L of the current fraction. L comes from the ball's path
@@ -222,22 +244,12 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
     and the advance jumps over it. Balls still creeping after max_iterations finish on a dense
     sampling of the rest of the step.
     """
-    n = len(path.h)
-    found = np.full(n, np.nan)
-    rel_coef = path.coef.copy()
-    rel_coef[:, 0] -= motion.c0
-    rel_coef[:, 1] -= motion.dc
-    relative = HermitePath(rel_coef, path.h)  # ball centre minus head centre
+    m = len(path.h)
+    found = np.full(m, np.nan)
+    relative, sub_motion = _relative_path(path, motion.c0, motion.dc), motion
     closing = relative.speed_bound()
     turn = np.linalg.norm(motion.rotvec, axis=1)
-    start_distance = np.linalg.norm(rel_coef[:, 0], axis=1)
-    # Broad phase: the centres cannot close by more than `closing` over the step.
-    bounding = math.hypot(head.radius_m, 0.5 * head.thickness_m) + ball_radius
-    active = np.nonzero(start_distance - closing <= bounding + head.contact_tolerance_m)[0]
-    if not len(active):
-        return found
-    relative, sub_motion = relative.subset(active), motion.subset(active)
-    closing, turn = closing[active], turn[active]
+    start_distance = np.linalg.norm(relative.coef[:, 0], axis=1)
 
     def gap_and_rate(rel: HermitePath, sm: _HeadMotion, s, lin, rot):
         offset = rel.at(s)
@@ -253,10 +265,9 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
 
     # Certify sample intervals free of contact.
     k = _CERTIFY_SAMPLES
-    m = len(active)
     grid = np.linspace(0.0, 1.0, k + 1)
     g = gaps_on(relative, sub_motion, np.broadcast_to(grid, (m, k + 1)))
-    bound = (closing + turn * (start_distance[active] + closing))[:, None]  # L over the whole step
+    bound = (closing + turn * (start_distance + closing))[:, None]  # L over the whole step
     free = (g[:, :-1] + g[:, 1:]) > bound / k
     # next_open[i, j]: start of the first interval >= j that may hold a contact (1.0: none).
     next_open = np.ones((m, k + 1))
@@ -268,7 +279,7 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
     for _ in range(head.max_iterations):
         gap, rate = gap_and_rate(relative, sub_motion, s, closing[idx], turn[idx])
         touching = gap <= head.contact_tolerance_m
-        found[active[idx[touching]]] = s[touching]
+        found[idx[touching]] = s[touching]
         s_next = s + gap / np.maximum(rate, 1e-12)
         cell = np.clip(s_next * k, 0, k).astype(int)
         s_next = np.maximum(s_next, next_open[idx, cell])
@@ -290,7 +301,7 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
         mid = 0.5 * (lo + hi)
         inside = gap_and_rate(rel_hit, motion_hit, mid, 0.0, 0.0)[0] <= head.contact_tolerance_m
         hi, lo = np.where(inside, mid, hi), np.where(inside, lo, mid)
-    found[active[idx[rows]]] = hi
+    found[idx[rows]] = hi
     return found
 
 

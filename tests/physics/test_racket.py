@@ -198,3 +198,28 @@ def test_the_contact_state_is_reported_and_replays_the_impact():
                               STILL_AIR, HEAD.effective_mass_kg)
     np.testing.assert_allclose(vel[0], res.vel[0], atol=1e-6)
     assert np.isnan(hit_still_head([[1.0, 1.0, 0.0]], [[0.0, -60.0, 0.0]], dt).normal).all(), "no hit: NaN"
+
+
+def test_balls_out_of_reach_change_nothing_for_the_others():
+    """The broad phase drops the balls that cannot reach their head before any orientation work:
+    interleaving such balls into a batch must leave every other ball's result (hit, contact,
+    orientation, outgoing state) exactly as when it is tested alone, and give them no hit."""
+    rng = np.random.default_rng(3)
+    n, dt = 40, 1 / 30
+    c0 = rng.uniform(-0.3, 0.3, (n, 3)) + [0.0, 0.0, 1.0]
+    c1 = c0 + rng.normal(size=(n, 3)) * 0.05
+    q0 = wxyz(Rotation.random(n, random_state=rng))
+    q1 = wxyz(Rotation.from_rotvec(rng.normal(size=(n, 3)) * 0.5) * Rotation.from_quat(np.roll(q0, -1, axis=1)))
+    p0 = c0 + rng.uniform(-0.05, 0.05, (n, 3)) + [0.0, 0.6, 0.0]
+    v0 = np.tile([0.0, -30.0, 0.0], (n, 1)) + rng.normal(size=(n, 3))
+    spin = rng.normal(size=(n, 3)) * 100
+    far = np.arange(n) % 3 == 0
+    p0[far] += [0.0, 5.0, 0.0]  # 5 m beyond their head: no 30 m/s ball gets there in a frame
+    p1, v1, _, _ = BallFlight().step(p0, v0, spin, dt)
+    both = swept_racket_hit(p0, v0, p1, v1, spin, c0, q0, c1, q1, dt)
+    near = np.flatnonzero(~far)
+    alone = swept_racket_hit(p0[near], v0[near], p1[near], v1[near], spin[near], c0[near], q0[near], c1[near], q1[near], dt)
+    assert not both.hit[far].any() and alone.hit.sum() > n // 4
+    for name in ("hit", "time_fraction", "pos", "vel", "spin", "contact_point", "normal", "head_vel", "head_quat"):
+        np.testing.assert_array_equal(getattr(both, name)[near], getattr(alone, name), err_msg=name)
+    np.testing.assert_array_equal(both.pos[far], p1[far])
