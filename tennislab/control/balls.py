@@ -115,8 +115,8 @@ class BallRound:
         """rallies: the hitter's shot, until its first bounce"""
         self.finished: list[ShotTable] = []
         self.frame = np.zeros(n, int)
-        self._free_flights: dict = {}
-        """`_free_flight`'s memo: the balls' state it was flown from, and its flights by length"""
+        self._free_flights: tuple[tuple, dict] = ((), {})
+        """`_free_flight`'s memo: the balls' state it was flown from, and its flights by (steps, dt)"""
 
     @property
     def in_play(self) -> np.ndarray:
@@ -300,17 +300,18 @@ class BallRound:
         frame's flight many times over (each turn of the racket they try), so it is flown once
         per state of the balls and kept."""
         state = (self.state.tobytes(), self.pos.tobytes(), self.vel.tobytes(), self.spin.tobytes())
-        if self._free_flights.get("state") != state:
-            self._free_flights = {"state": state}
+        if self._free_flights[0] != state:
+            self._free_flights = (state, {})
+        flights = self._free_flights[1]
         key = (steps, dt)
-        if key not in self._free_flights:
+        if key not in flights:
             rows = np.flatnonzero(self.state == INCOMING)
             pos, vel, spin = (np.empty((steps + 1, len(rows), 3)) for _ in range(3))
             pos[0], vel[0], spin[0] = self.pos[rows], self.vel[rows], self.spin[rows]
             for i in range(steps):
                 pos[i + 1], vel[i + 1], spin[i + 1], _ = self.flight.step(pos[i], vel[i], spin[i], dt)
-            self._free_flights[key] = (rows, pos, vel, spin)
-        return self._free_flights[key]
+            flights[key] = (rows, pos, vel, spin)
+        return flights[key]
 
     def fly_frame(self, centres: np.ndarray, quats: np.ndarray, dt: float, root_xy: np.ndarray, stroke: np.ndarray) -> np.ndarray:
         """One control frame: a physics step between each consecutive pair of the head poses

@@ -101,12 +101,12 @@ def ball(args: BenchBallArgs) -> None:
     }
     # What the cheaper forecast costs in accuracy, measured on the same balls.
     deviation = np.abs(forecast_positions(pos, vel, spin, coarse) - forecast_positions(pos, vel, spin, flight)).max()
-    exact, coarse_shot = forecast_shot(pos, vel, spin, flight), forecast_shot(pos, vel, spin, estimate)
+    exact, estimated = forecast_shot(pos, vel, spin, flight), forecast_shot(pos, vel, spin, estimate)
     clean = exact.bounced & ~exact.hit_net
-    bounce_gap = np.linalg.norm(coarse_shot.bounce_pos[clean] - exact.bounce_pos[clean], axis=1)
+    bounce_gap = np.linalg.norm(estimated.bounce_pos[clean] - exact.bounce_pos[clean], axis=1)
     extras = {"forecast": {"max_deviation_240hz_vs_1khz_m": float(deviation),
                            "max_bounce_gap_estimate_vs_1khz_m": float(bounce_gap.max(initial=0.0)),
-                           "lands_in_disagreements_estimate_vs_1khz": int((coarse_shot.lands_in != exact.lands_in).sum())}}
+                           "lands_in_disagreements_estimate_vs_1khz": int((estimated.lands_in != exact.lands_in).sum())}}
     results = {}
     for name, (candidates, unit) in groups.items():
         timings = benchmark.compare(candidates, unit=unit, rounds=args.rounds)

@@ -180,11 +180,15 @@ def swept_racket_hit(
     )
     # The broad phase needs only the head's centre: its orientations (quaternion work, costly on
     # play's small batches) are made for the balls that could reach it within the step.
-    reach = _within_reach(path, c0, c1 - c0, head, params.radius_m)
+    rel_coef = path.coef.copy()
+    rel_coef[:, 0] -= c0
+    rel_coef[:, 1] -= c1 - c0
+    relative = HermitePath(rel_coef, path.h)  # ball centre minus head centre, which moves linearly: a cubic too
+    reach = _within_reach(relative, head, params.radius_m)
     if not len(reach):
         return result
     motion = _HeadMotion(c0[reach], np.asarray(head_quat0)[reach], c1[reach], np.asarray(head_quat1)[reach])
-    s_hit = _first_touch(path.subset(reach), motion, head, params.radius_m)
+    s_hit = _first_touch(relative.subset(reach), motion, head, params.radius_m)
     touching = np.nonzero(~np.isnan(s_hit))[0]
     if not len(touching):
         return result
@@ -215,26 +219,18 @@ def swept_racket_hit(
     return result
 
 
-def _relative_path(path: HermitePath, c0: np.ndarray, dc: np.ndarray) -> HermitePath:
-    """The ball's centre minus the head's (which moves linearly over the step): a cubic too."""
-    rel_coef = path.coef.copy()
-    rel_coef[:, 0] -= c0
-    rel_coef[:, 1] -= dc
-    return HermitePath(rel_coef, path.h)
-
-
-def _within_reach(path: HermitePath, c0: np.ndarray, dc: np.ndarray, head: RacketHead, ball_radius: float) -> np.ndarray:
-    """Indices of the balls whose centre can come within the head's bounding sphere this step:
-    the centres cannot close by more than the relative path's speed bound."""
-    relative = _relative_path(path, c0, dc)
+def _within_reach(relative: HermitePath, head: RacketHead, ball_radius: float) -> np.ndarray:
+    """Indices of the balls whose centre can come within the head's bounding sphere this step
+    (`relative`: the ball's centre minus the head's): the centres cannot close by more than the
+    relative path's speed bound."""
     bounding = math.hypot(head.radius_m, 0.5 * head.thickness_m) + ball_radius
     start_distance = np.linalg.norm(relative.coef[:, 0], axis=1)
     return np.nonzero(start_distance - relative.speed_bound() <= bounding + head.contact_tolerance_m)[0]
 
 
-def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_radius: float) -> np.ndarray:
-    """Fraction (N,) of the step at which each ball (past `_within_reach`) first touches its
-    head, NaN if it does not.
+def _first_touch(relative: HermitePath, motion: _HeadMotion, head: RacketHead, ball_radius: float) -> np.ndarray:
+    """Fraction (N,) of the step at which each ball (past `_within_reach`; `relative`: its centre
+    minus its head's) first touches its head, NaN if it does not.
 
     Conservative advancement: with L a bound on |d gap / ds| over the rest of the step, no
     contact can occur within gap / L of the current fraction. L comes from the ball's path
@@ -244,9 +240,9 @@ def _first_touch(path: HermitePath, motion: _HeadMotion, head: RacketHead, ball_
     and the advance jumps over it. Balls still creeping after max_iterations finish on a dense
     sampling of the rest of the step.
     """
-    m = len(path.h)
+    m = len(relative.h)
     found = np.full(m, np.nan)
-    relative, sub_motion = _relative_path(path, motion.c0, motion.dc), motion
+    sub_motion = motion
     closing = relative.speed_bound()
     turn = np.linalg.norm(motion.rotvec, axis=1)
     start_distance = np.linalg.norm(relative.coef[:, 0], axis=1)
