@@ -9,6 +9,7 @@ import pytest
 
 from tennislab.court.geometry import court_keypoints
 from tennislab.video.camera_track import CameraTrackConfig, calibrate_video, track_camera
+from tennislab.video.court_detection import CourtDetectionConfig, detect_court, fit_is_good
 from tennislab.video.io import iter_frames
 
 CLIPS = ["paris_indoor_hard.mp4", "rome_clay.mp4", "vienna_indoor_hard_720p.mp4"]
@@ -71,3 +72,43 @@ def test_whole_clip_is_tracked_steadily(shared_data, clip):
     assert np.median(jitter) < 0.3 * scale and np.percentile(jitter, 95) < 2.0 * scale
     centres = np.array([f.camera.centre for f in track.frames])
     np.testing.assert_allclose(centres, centres[:1].repeat(len(centres), 0), atol=1e-9)  # one broadcast head
+
+
+def _mirror_pixels(uv: np.ndarray, width: int) -> np.ndarray:
+    return np.c_[width - 1 - uv[:, 0], uv[:, 1]]
+
+
+def _lower_quality(image: np.ndarray) -> np.ndarray:
+    """Another court colour (hue turned by 120 degrees), a darker exposure, sensor noise and a
+    heavily compressed upload: what another broadcaster's feed may look like."""
+    hsv = cv2.cvtColor(image, cv2.COLOR_RGB2HSV)
+    hsv[..., 0] = (hsv[..., 0].astype(int) + 60) % 180
+    image = (255 * (cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB) / 255.0) ** 1.4).astype(np.float64)
+    image = np.clip(image + np.random.default_rng(0).normal(0.0, 8.0, image.shape), 0, 255).astype(np.uint8)
+    _, jpeg = cv2.imencode(".jpg", image[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 30])
+    return np.ascontiguousarray(cv2.imdecode(jpeg, cv2.IMREAD_COLOR)[..., ::-1])
+
+
+@pytest.mark.parametrize("clip", CLIPS)
+def test_detection_holds_under_another_feed_of_the_same_view(shared_data, clip):
+    """The same view mirrored (a camera on the other side of the court's axis), at 480p, and in
+    another court colour with noise and compression must give the same court, to a pixel or two:
+    the detector must not lean on one broadcaster's colours, size or side."""
+    frame = next(iter(iter_frames(shared_data / "broadcast" / clip, stop=1)))
+    h, w = frame.shape[:2]
+    ground = court_keypoints().copy()
+    ground[:, 2] = 0.0
+    mirrored_ground = ground * np.array([-1.0, 1.0, 1.0])  # the court is symmetric about x = 0
+    reference = detect_court(frame).camera.project(ground)
+    small = (int(round(w * 480 / h)), 480)
+    variants = {  # image, where the reference's keypoints land in it, the keypoints that land there
+        "mirrored": (np.ascontiguousarray(frame[:, ::-1]), _mirror_pixels(reference, w), mirrored_ground),
+        "480p": (cv2.resize(frame, small, interpolation=cv2.INTER_AREA), reference * np.array(small) / (w, h), ground),
+        "lower quality": (_lower_quality(frame), reference, ground),
+    }
+    for name, (image, want, points) in variants.items():
+        fit = detect_court(image)
+        assert fit is not None and fit_is_good(fit, CourtDetectionConfig()), name
+        in_view = (want >= 0).all(1) & (want < image.shape[1::-1]).all(1)
+        error_1080p = np.linalg.norm(fit.camera.project(points) - want, axis=1)[in_view] * 1080 / image.shape[0]
+        assert error_1080p.max() < 3.0, (name, error_1080p.round(2))
