@@ -46,7 +46,7 @@ def _latents(args: SampleArgs) -> Optional[torch.Tensor]:
         raise UserError(f"latent sequence not found: {args.latents}")
     try:
         array = np.load(args.latents, allow_pickle=False)
-    except (OSError, ValueError) as err:
+    except (OSError, EOFError, ValueError) as err:
         raise UserError(f"{args.latents} is not a readable .npy array ({err})") from None
     return torch.as_tensor(np.asarray(array, dtype=np.float32))
 

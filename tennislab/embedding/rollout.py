@@ -90,9 +90,9 @@ class MotionEmbedding:
         try:
             data = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as err:  # torch raises many types for a damaged or foreign file
-            raise UserError(f"{path} is not a readable motion VAE checkpoint ({type(err).__name__}: {err})") from None
-        if not isinstance(data, dict):
-            raise UserError(f"{path} is not a motion VAE checkpoint")
+            raise UserError(f"{path} is not a readable motion VAE checkpoint (torch.load: {type(err).__name__})") from None
+        if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+            raise UserError(f"{path} is not a motion VAE checkpoint (one from `tennislab embed train`)")
         return cls.from_checkpoint(data)
 
 

@@ -245,7 +245,7 @@ def run(args: CorrectArgs) -> dict:
         raise UserError(f"{args.dataset} holds no clips")
     actor, state = load_actor(args.policy)
     meta = state.get("meta", {})
-    env_cfg = trained_env_config(meta)
+    env_cfg = trained_env_config(meta, args.policy)
     if args.residual_scale is not None:
         env_cfg = dataclasses.replace(env_cfg, residual_scale=args.residual_scale)
     if args.fall_distance_m is not None:

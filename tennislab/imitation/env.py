@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import time
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -109,10 +110,12 @@ POLICY_ENV_FIELDS = (
 """the task settings a trained policy depends on: running it elsewhere must repeat them"""
 
 
-def trained_env_config(meta: dict) -> ImitationEnvConfig:
-    """The POLICY_ENV_FIELDS a checkpoint's meta records (defaults for the rest)."""
+def trained_env_config(meta: dict, path: str | Path) -> ImitationEnvConfig:
+    """The POLICY_ENV_FIELDS the meta of the checkpoint at `path` records (defaults for the rest)."""
+    if meta.get("task") == "tennis":
+        raise UserError(f"{path} is a high-level tennis controller, not a low-level imitation policy (a tracker: models/imitation/)")
     if "env" in meta and "residual_force_unit_mg" not in meta["env"]:
-        raise UserError("this policy was trained by an older tennislab (31.85 N residual units, another observation): retrain it")
+        raise UserError(f"{path} was trained by an older tennislab (31.85 N residual units, another observation): retrain it")
     return ImitationEnvConfig(**{k: v for k, v in meta.get("env", {}).items() if k in POLICY_ENV_FIELDS})
 
 

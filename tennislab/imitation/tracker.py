@@ -53,7 +53,7 @@ class LowLevelTracker:
         trained_hz = meta.get("fps", control_hz)
         if abs(trained_hz - control_hz) > 1e-6:
             raise UserError(f"{policy_path} was trained at {trained_hz} Hz; the tracker is called at {control_hz} Hz")
-        env = trained_env_config(meta)
+        env = trained_env_config(meta, policy_path)
         if env.residual and not humanoid.residual_root_force:
             raise UserError(f"{policy_path} uses residual root forces: build the player with residual_root_force=True")
         control = PlayerControl(layout, humanoid, control_hz, env.action_clip, env.residual, env.residual_force_unit_mg, env.residual_torque_unit_mgm)

@@ -170,7 +170,7 @@ def load_clip(path: str | Path) -> MotionClip:
         with np.load(path, allow_pickle=False) as data:
             header = json.loads(str(data["header"]))
             arrays = {k: data[k] for k in data.files if k != "header"}
-    except (OSError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as err:
+    except (OSError, EOFError, ValueError, KeyError, zipfile.BadZipFile, json.JSONDecodeError) as err:
         raise UserError(f"{path} is not a readable tennislab motion clip ({err})") from None
     version = header.get("format_version")
     if version != FORMAT_VERSION:

@@ -31,6 +31,8 @@ LATEST = "latest.pt"
 KEEP_CHECKPOINTS = 3
 """numbered checkpoints kept besides latest.pt by default (older ones are deleted; 0 keeps all)"""
 CHECKPOINT_VERSION = 1
+_PPO_KEYS = {"actor_state_dict", "rsl_cfg", "num_obs", "num_actions"}
+"""what every PPO checkpoint holds (a motion VAE's checkpoint has the same version number)"""
 
 
 @dataclasses.dataclass
@@ -292,8 +294,9 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
         state = torch.load(path, map_location="cpu", weights_only=False)
     except Exception as err:  # torch raises many kinds for a damaged file
         raise UserError(f"{path} is not a readable checkpoint ({err})") from None
-    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION:
-        raise UserError(f"{path} is not a tennislab PPO checkpoint (version {CHECKPOINT_VERSION})")
+    if not isinstance(state, dict) or state.get("version") != CHECKPOINT_VERSION or not _PPO_KEYS <= state.keys():
+        other = f": it is a {state['format']!r} file" if isinstance(state, dict) and "format" in state else ""
+        raise UserError(f"{path} is not a tennislab PPO checkpoint (version {CHECKPOINT_VERSION}){other}")
     return state
 
 

@@ -87,6 +87,9 @@ def test_loading_refuses_foreign_dicts(tmp_path):
     torch.save({"format": "something-else"}, path)
     with pytest.raises(UserError, match="not a motion VAE checkpoint"):
         MotionEmbedding.load(path)
+    torch.save({"version": 1, "actor_state_dict": {}, "rsl_cfg": {}}, path)  # a policy: the same version number
+    with pytest.raises(UserError, match=f"{path.name} is not a motion VAE checkpoint"):
+        MotionEmbedding.load(path)
 
 
 @pytest.mark.slow

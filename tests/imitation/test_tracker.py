@@ -170,6 +170,16 @@ def test_policies_of_the_older_task_are_refused(tmp_path, trained):
         LowLevelTracker.load(tmp_path / "old.pt", HumanoidConfig(shape=env.bank.shape), env.layout)
 
 
+def test_a_high_level_controller_is_not_taken_for_a_tracker(tmp_path, trained):
+    """The two kinds share the PPO checkpoint format; `--tracker models/control/rh1/policy.pt` must say so."""
+    env, path = trained
+    state = torch.load(path, weights_only=False)
+    state["meta"]["task"] = "tennis"
+    torch.save(state, tmp_path / "controller.pt")
+    with pytest.raises(UserError, match="high-level tennis controller, not a low-level"):
+        LowLevelTracker.load(tmp_path / "controller.pt", HumanoidConfig(shape=env.bank.shape), env.layout)
+
+
 @pytest.mark.parametrize("folder", ["models/imitation", "models/imitation/two_stage", "models/imitation/racket"])
 def test_shipped_trackers_load_and_drive_a_standing_player(folder):
     """Each shipped tracker loads for the default body, acts, and its manifest names it."""

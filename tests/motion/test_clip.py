@@ -57,6 +57,9 @@ def test_bad_files_are_user_errors(tmp_path, make_clip):
         z.writestr("root_pos.npy", b"garbage")
     with pytest.raises(UserError):
         load_clip(tmp_path / "f.npz")
+    (tmp_path / "g.npz").write_bytes(b"")
+    with pytest.raises(UserError, match="not a readable"):
+        load_clip(tmp_path / "g.npz")
     with pytest.raises(UserError, match="not found"):
         load_clip(tmp_path / "none.npz")
 

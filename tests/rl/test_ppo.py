@@ -96,6 +96,16 @@ def test_checkpoint_rotation_keeps_the_newest_or_all(tmp_path):
         Trainer(RslVecEnv(PointTask()), SMALL, tmp_path / "bad", keep_checkpoints=-1)
 
 
+def test_files_that_are_not_ppo_checkpoints_are_user_errors(tmp_path):
+    (tmp_path / "garbage.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(UserError, match="not a readable checkpoint"):
+        read_checkpoint(tmp_path / "garbage.pt")
+    # a motion VAE checkpoint carries the same version number but none of a policy's parts
+    torch.save({"format": "tennislab-motion-vae", "version": 1, "state_dict": {}}, tmp_path / "mvae.pt")
+    with pytest.raises(UserError, match="not a tennislab PPO checkpoint.*motion-vae"):
+        load_actor(tmp_path / "mvae.pt")
+
+
 @pytest.mark.slow
 def test_ppo_learns_the_toy_task(tmp_path):
     torch.manual_seed(0)
