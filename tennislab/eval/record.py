@@ -186,6 +186,8 @@ class MatchRecord:
             raise UserError(f"match record not found: {path}")
         try:
             with np.load(path, allow_pickle=False) as data:
+                if "header" not in data.files and set(SHOT_COLUMNS) <= set(data.files):
+                    raise UserError(f"{path} is a shot table (shots.npz), not a match record: open the run's rally.npz or session_<i>.npz")
                 header = json.loads(str(data["header"]))
                 if header.get("format") != RECORD_FORMAT or header.get("version") != RECORD_VERSION:
                     raise UserError(f"{path} is not a {RECORD_FORMAT} v{RECORD_VERSION} file")

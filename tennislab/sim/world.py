@@ -15,7 +15,7 @@ import mujoco
 import numpy as np
 
 from tennislab.court.geometry import BASELINE_Y
-from tennislab.court.scene import add_ball_marker, add_court
+from tennislab.court.scene import add_ball_marker, add_court, surface_style
 from tennislab.errors import UserError
 from tennislab.humanoid.builder import HumanoidConfig, HumanoidLayout, build_spec, set_physics_options
 from tennislab.physics.ball import BallParams
@@ -71,6 +71,7 @@ def ball_flight(surface: str, physics_hz: int, params: BallParams = BallParams()
     within 1e-9 m of the 1 kHz default, for about a sixth of the cost; bounces and the net are
     still found inside the step.
     """
+    surface_style(surface)  # a court surface the scene knows, or a UserError naming those it does
     return BallFlight(surface=get_surface(_BALL_SURFACE.get(surface, surface)), params=params, substep_hz=physics_hz)
 
 

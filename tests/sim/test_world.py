@@ -4,7 +4,8 @@ import pytest
 
 from tennislab.humanoid.builder import HumanoidConfig
 from tennislab.sim.core import SimConfig
-from tennislab.sim.world import BALL_MARKER, WorldOptions, build_world, make_sim
+from tennislab.errors import UserError
+from tennislab.sim.world import BALL_MARKER, WorldOptions, ball_flight, build_world, make_sim
 
 
 @pytest.fixture(scope="module")
@@ -63,3 +64,11 @@ def test_ball_fired_at_the_far_racket_face_is_hit_and_pushes_that_racket():
     pushed = (state.racket_pos[0, 1] - state.racket_pos[1, 1]) @ normal
     assert pushed < -1e-5
     np.testing.assert_allclose(state.racket_pos[0, 0], state.racket_pos[1, 0], atol=1e-12)
+
+
+def test_each_court_surface_has_ball_physics_and_others_are_user_errors():
+    """`rally`/`eval --surface` take the scene's surfaces (indoor is a hard court for the ball)."""
+    assert ball_flight("indoor", 120).surface == ball_flight("hard", 120).surface
+    assert {ball_flight(name, 120).surface.name for name in ("hard", "clay", "grass")} == {"hard", "clay", "grass"}
+    with pytest.raises(UserError, match="unknown court surface 'lava'.*indoor"):
+        ball_flight("lava", 120)

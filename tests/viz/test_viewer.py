@@ -14,7 +14,7 @@ from PIL import Image
 from tennislab.cli import main
 from tennislab.court.scene import surface_style
 from tennislab.errors import UserError
-from tennislab.eval.record import MatchRecord, PlayerInfo, ShotTable
+from tennislab.eval.record import SHOT_COLUMNS, MatchRecord, PlayerInfo, ShotTable
 from tennislab.motion.generator.poses import local_rotations, template_angles
 from tennislab.viz.cameras import camera_preset
 from tennislab.viz.viewer_browser import find_chromium
@@ -180,6 +180,10 @@ def test_cli_bad_record_is_one_line_error(tmp_path, capsys):
     bad.write_bytes(b"not a zip")
     assert main(["view", str(bad)]) == 2
     assert "not a readable match record" in capsys.readouterr().err
+    shots = tmp_path / "shots.npz"  # what `eval` and `rally` write beside the records
+    np.savez(shots, **{name: np.zeros(1) for name in SHOT_COLUMNS})
+    assert main(["view", str(shots)]) == 2
+    assert "is a shot table (shots.npz), not a match record" in capsys.readouterr().err
 
 
 def test_bad_host_port_and_camera_are_user_errors(record, tmp_path):
