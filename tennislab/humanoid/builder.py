@@ -136,16 +136,20 @@ def hinge_limits_deg(cfg: HumanoidConfig) -> tuple[np.ndarray, np.ndarray]:
     return limited, ranges
 
 
+def validate_shape(s: BodyShape) -> None:
+    """UserError for a body the builder cannot make (checked before any work that would use it)."""
+    if not (1.0 <= s.height_m <= 2.5 and 30.0 <= s.mass_kg <= 200.0):
+        raise UserError(f"body height {s.height_m} m / mass {s.mass_kg} kg out of the supported 1-2.5 m, 30-200 kg")
+    if min(s.leg_scale, s.arm_scale, s.torso_scale, s.shoulder_width_scale, s.hip_width_scale, s.girth_scale) <= 0.3:
+        raise UserError(f"body proportions must be > 0.3: {s}")
+
+
 def _validate(cfg: HumanoidConfig) -> None:
     if cfg.handedness not in ("right", "left"):
         raise UserError(f"handedness must be 'right' or 'left', got {cfg.handedness!r}")
     if cfg.backhand not in ("one", "two"):
         raise UserError(f"backhand must be 'one' or 'two', got {cfg.backhand!r}")
-    s = cfg.shape
-    if not (1.0 <= s.height_m <= 2.5 and 30.0 <= s.mass_kg <= 200.0):
-        raise UserError(f"body height {s.height_m} m / mass {s.mass_kg} kg out of the supported 1-2.5 m, 30-200 kg")
-    if min(s.leg_scale, s.arm_scale, s.torso_scale, s.shoulder_width_scale, s.hip_width_scale, s.girth_scale) <= 0.3:
-        raise UserError(f"body proportions must be > 0.3: {s}")
+    validate_shape(cfg.shape)
     if not (0.0 < cfg.timestep <= 0.02 and cfg.armature >= 0 and cfg.gain_scale > 0):
         raise UserError("timestep must be in (0, 0.02] s, armature >= 0 and gain_scale > 0")
 

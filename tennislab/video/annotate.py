@@ -37,6 +37,7 @@ import tyro
 
 from tennislab.config import to_dict, write_resolved_config
 from tennislab.errors import UserError
+from tennislab.humanoid.builder import validate_shape
 from tennislab.humanoid.skeleton import BodyShape, joint_offsets
 from tennislab.io import write_json, write_npz
 from tennislab.kinematics.fk import forward_kinematics
@@ -284,6 +285,11 @@ def run(args: AnnotateArgs) -> None:
         raise UserError("videos must have distinct file names (their stems name the clips)")
     if args.out.exists() and not args.out.is_dir():
         raise UserError(f"--out {args.out} exists and is not a folder")
+    validate_shape(BodyShape(height_m=args.player_height_m))
+    if args.max_frames is not None and args.max_frames < 1:
+        raise UserError(f"--max-frames must be at least 1, got {args.max_frames}")
+    if not 0.0 <= args.min_detection_rate <= 1.0:
+        raise UserError(f"--min-detection-rate must lie in [0, 1], got {args.min_detection_rate}")
     labels = load_annotations(args.annotations) if args.annotations else {}
     args.out.mkdir(parents=True, exist_ok=True)
     results: list[VideoResult] = []

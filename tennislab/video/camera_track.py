@@ -347,6 +347,8 @@ class CalibrateArgs:
 def run(args: CalibrateArgs) -> None:
     """`tennislab calibrate`: camera.json for one clip."""
     track = calibrate_video(args.video, args.config, args.max_frames)
+    if not track.valid.any():
+        raise UserError(f"{args.video}: no court found in any of its {len(track.frames)} frames (is it the main camera behind a baseline?)")
     write_resolved_config(args, args.out)
     save_camera_track(args.out / CAMERA_FILE, track)
     if args.overlay:

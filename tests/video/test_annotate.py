@@ -94,6 +94,11 @@ def test_no_court_and_no_readable_video_leave_no_output(paris, tmp_path):
     assert not (out / "dataset.json").exists() and not (out / "camera.json").exists()
     with pytest.raises(UserError, match="distinct"):
         run(AnnotateArgs(videos=(video, video), out=out))
+    for bad, message in [({"player_height_m": -1.0}, "body height"), ({"max_frames": 0}, "max-frames"),
+                         ({"min_detection_rate": 2.0}, "min-detection-rate")]:
+        with pytest.raises(UserError, match=message):
+            run(AnnotateArgs(videos=(video,), out=tmp_path / "refused", **bad))
+    assert not (tmp_path / "refused").exists()
 
 
 @pytest.mark.slow

@@ -125,3 +125,12 @@ def test_unreadable_videos_are_user_errors(tmp_path):
         with pytest.raises(UserError):
             run(CalibrateArgs(video=path, out=tmp_path / "never"))
     assert not (tmp_path / "never").exists()
+
+
+def test_a_clip_without_a_court_is_a_user_error_and_writes_nothing(tmp_path):
+    clip = tmp_path / "crowd.mp4"
+    rng = np.random.default_rng(0)
+    write_clip(clip, [rng.integers(0, 255, (540, 960, 3), dtype=np.uint8) for _ in range(3)])
+    with pytest.raises(UserError, match="no court found in any of its 3 frames"):
+        run(CalibrateArgs(video=clip, out=tmp_path / "never"))
+    assert not (tmp_path / "never").exists()
