@@ -276,6 +276,10 @@ def _publish(stage_dir: Path, out: Path) -> None:
         os.replace(f, out / f.name)
 
 
+_HANDEDNESS_SOURCES = {"annotation": "annotated", "wrist speed": "from the wrist speeds",
+                       "default": "assumed: the wrists told nothing; set it with --annotations"}
+
+
 def run(args: AnnotateArgs) -> None:
     """Annotate every video; report failures per video; publish the dataset of those that worked."""
     if not args.videos:
@@ -299,7 +303,8 @@ def run(args: AnnotateArgs) -> None:
             results.append(annotate_video(path, args, args.out / ".cache" / path.stem, labels.get(path.stem)))
             r = results[-1].report
             print(f"{path.name}: player in {r['player_frames']}/{r['frames']} frames, reprojection "
-                  f"{r['reprojection_px_median']} px median, {len(r['contacts'])} contacts ({r['contacts_source']})")
+                  f"{r['reprojection_px_median']} px median, {len(r['contacts'])} contacts ({r['contacts_source']}), "
+                  f"{r['handedness']}-handed ({_HANDEDNESS_SOURCES[r['handedness_source']]})")
         except UserError as err:
             failures[str(path)] = str(err)
             print(f"{path.name}: skipped: {err}")
