@@ -21,8 +21,10 @@ import torch
 from tennislab.control.character import CharacterFrame, KinematicCharacter
 from tennislab.embedding.features import ROOT_VEL
 from tennislab.errors import UserError
+from tennislab.imitation.env import trained_env_config
 from tennislab.imitation.tracker import LowLevelTracker
 from tennislab.kinematics.fk import joint_angles_to_rotations, rotations_to_joint_angles
+from tennislab.rl.ppo import read_checkpoint
 from tennislab.sim.core import SimConfig
 from tennislab.sim.world import make_sim
 
@@ -30,9 +32,11 @@ DEFAULT_TRACKER = Path("models/imitation/policy.pt")
 
 
 def require_tracker(path: Path) -> None:
-    """Fail early, before any costly set-up, when the physics world's low-level policy is missing."""
+    """Fail early, before any costly set-up or output, when the physics world's low-level policy
+    is missing, unreadable or another kind of checkpoint."""
     if not Path(path).is_file():
         raise UserError(f"the physics world needs a low-level tracker: {path} does not exist")
+    trained_env_config(read_checkpoint(path).get("meta", {}), path)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -22,6 +22,7 @@ from tqdm import tqdm
 
 from tennislab.config import write_resolved_config
 from tennislab.control.env import TennisEnv
+from tennislab.control.physics import require_tracker
 from tennislab.control.plan import PlanConfig, PlanTally, SwingPlanner, play_planned
 from tennislab.control.policy import Controller
 from tennislab.errors import UserError
@@ -151,8 +152,8 @@ def run(args: EvalArgs) -> dict:
 
     torch.set_num_threads(args.torch_threads)
     controller = Controller.load(args.checkpoint).with_constraints(args.aim_face, args.reach_ball)
-    if args.world == "physics" and not args.tracker.is_file():
-        raise UserError(f"the physics world needs a low-level policy: {args.tracker} not found")
+    if args.world == "physics":
+        require_tracker(args.tracker)
     tally = PlanTally()
     shots, records = run_sessions(controller, args.sessions, args.balls, args.batch, args.seed, args.records,
                                   world=args.world, tracker=args.tracker, launch=LAUNCHERS[args.launcher], plan=args.plan, tally=tally)

@@ -1,9 +1,14 @@
 import dataclasses
 
+from pathlib import Path
+
 import numpy as np
+import pytest
 import torch
 
 from tennislab.control.env import TennisEnv, stage_task
+from tennislab.control.physics import require_tracker
+from tennislab.errors import UserError
 from tennislab.embedding.features import ROOT_VEL
 
 TRACKER = "models/imitation/policy.pt"
@@ -178,3 +183,14 @@ def test_a_lead_brings_the_simulated_racket_onto_a_turned_target(embedding):
     _, tried = body.trial_rackets(turned, every, Lead(plain, 3.0))
     played = body.step(turned, Lead(plain, 3.0))
     assert (torch.abs((played.racket_quat * tried).sum(-1)) > 1 - 1e-5).all(), "the trial is the step"
+
+
+def test_the_tracker_is_checked_before_any_work(tmp_path):
+    """eval, rally, refine and pretrain call this before costly set-up: each wrong file is named."""
+    root = Path(__file__).resolve().parents[2]
+    require_tracker(root / TRACKER)
+    (tmp_path / "garbage.pt").write_bytes(b"not a checkpoint")
+    for path, message in [(tmp_path / "none.pt", "does not exist"), (tmp_path / "garbage.pt", "not a readable checkpoint"),
+                          (root / "models/control/rh1/policy.pt", "high-level tennis controller, not a low-level")]:
+        with pytest.raises(UserError, match=message):
+            require_tracker(path)
