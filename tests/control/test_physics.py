@@ -15,7 +15,6 @@ TRACKER = "models/imitation/policy.pt"
 
 
 def test_the_physics_world_plays_the_simulated_body_and_restarts_a_broken_one(embedding, monkeypatch):
-    from pathlib import Path
 
     tracker = Path(__file__).resolve().parents[2] / TRACKER
     env = TennisEnv(embedding, stage_task(1, num_envs=2, launch_pool=8, world="physics", tracker=str(tracker), stagger_episodes=False))
@@ -45,7 +44,6 @@ def test_the_physics_world_plays_the_simulated_body_and_restarts_a_broken_one(em
 
 
 def test_a_body_left_past_the_fall_distance_gets_up_on_its_target(embedding):
-    from pathlib import Path
 
     import pytest
 
@@ -80,7 +78,6 @@ def test_a_trial_step_is_the_step_that_follows_and_changes_nothing(embedding):
     """The physics world's face aim looks ahead by trial steps: the tried bodies' rackets are where
     the real step toward the same target puts them, the bodies not tried keep theirs, and the
     simulation is left as it was (a trial that moved a body would shift every later frame)."""
-    from pathlib import Path
 
     from tennislab.control.character import KinematicCharacter
     from tennislab.control.physics import SimulatedBody
@@ -111,7 +108,6 @@ def test_the_physics_worlds_face_aim_probes_the_simulated_racket(embedding, monk
     ends, for a body near its ball, where the simulated racket then is after the real step (not
     where the kinematic target's racket is), and it gets the physics world's wider turns."""
     import dataclasses
-    from pathlib import Path
 
     import tennislab.control.env as env_module
     from tennislab.control.face import PHYSICS_FACE_AIM
@@ -147,7 +143,6 @@ def test_a_lead_brings_the_simulated_racket_onto_a_turned_target(embedding):
     makes about a quarter of such a turn within the step. With the arm's PD targets leading the
     turn (`Lead`), the simulated racket turns further along it, the trial step still equals the
     real one, and a lead toward an unturned target changes nothing."""
-    from pathlib import Path
 
     from tennislab.control.character import KinematicCharacter
     from tennislab.control.physics import Lead, SimulatedBody
