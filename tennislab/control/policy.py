@@ -49,7 +49,12 @@ class Controller:
         embedding_file = Path(meta["embedding"])
         if not embedding_file.is_file():
             # A shipped policy (models/control/STYLE/policy.pt) sits beside models/embedding/STYLE/.
-            embedding_file = path.resolve().parents[2] / "embedding" / meta["style"] / "mvae.pt"
+            folders = path.resolve().parents
+            shipped = folders[2] / "embedding" / meta["style"] / "mvae.pt" if len(folders) > 2 else None
+            if shipped is None or not shipped.is_file():
+                raise UserError(f"{path}: its motion VAE {embedding_file} is not found (a relative path is taken from the "
+                                f"current folder; a shipped controller also looks in models/embedding/{meta['style']}/ beside models/control/)")
+            embedding_file = shipped
         return cls(actor=actor, embedding=MotionEmbedding.load(embedding_file), task=from_dict(TaskConfig, meta["env"]),
                    meta=meta, path=path, embedding_file=embedding_file)
 

@@ -61,3 +61,15 @@ def test_shipped_controllers_load_and_act(name, style, aim_face):
     assert torch.isfinite(actions).all()
     manifest = json.loads((path.parent / "manifest.json").read_text())
     assert manifest["samples_total"] > 0 and "kinematic" in manifest["metrics"]
+
+
+def test_a_controller_finds_its_motion_vae_from_any_folder_or_names_it(tmp_path, monkeypatch):
+    """The shipped controllers name their MVAE relative to the repository: run from elsewhere, a
+    shipped one still finds it beside models/control/, and a lone copy says which file is missing."""
+    import shutil
+
+    monkeypatch.chdir(tmp_path)
+    assert Controller.load(REPO / "models/control/rh1/policy.pt").style == "rh1"
+    shutil.copy(REPO / "models/control/rh1/policy.pt", tmp_path / "policy.pt")
+    with pytest.raises(UserError, match="its motion VAE models/embedding/rh1/mvae.pt is not found"):
+        Controller.load(tmp_path / "policy.pt")
