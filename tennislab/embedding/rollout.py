@@ -64,9 +64,11 @@ class MotionEmbedding:
         }
 
     @classmethod
-    def from_checkpoint(cls, data: dict[str, Any]) -> "MotionEmbedding":
+    def from_checkpoint(cls, data: dict[str, Any], source: str | Path = "this") -> "MotionEmbedding":
+        """`source` names the data in the error for data of another kind or version."""
         if data.get("format") != CHECKPOINT_FORMAT or data.get("version") != CHECKPOINT_VERSION:
-            raise UserError(f"not a motion VAE checkpoint of version {CHECKPOINT_VERSION} (format {data.get('format')!r}, version {data.get('version')!r})")
+            raise UserError(f"{source} is not a motion VAE checkpoint of version {CHECKPOINT_VERSION}, one from `tennislab embed train` "
+                            f"(format {data.get('format')!r}, version {data.get('version')!r})")
         model = MotionVAE(ModelConfig(**{"plane_invariant": False, **data["model_config"]}))
         model.load_state_dict(data["state_dict"])
         model.eval()
@@ -91,9 +93,9 @@ class MotionEmbedding:
             data = torch.load(path, map_location="cpu", weights_only=True)
         except Exception as err:  # torch raises many types for a damaged or foreign file
             raise UserError(f"{path} is not a readable motion VAE checkpoint (torch.load: {type(err).__name__})") from None
-        if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
-            raise UserError(f"{path} is not a motion VAE checkpoint (one from `tennislab embed train`)")
-        return cls.from_checkpoint(data)
+        if not isinstance(data, dict):
+            raise UserError(f"{path} is not a motion VAE checkpoint")
+        return cls.from_checkpoint(data, path)
 
 
 @dataclasses.dataclass
